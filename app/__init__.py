@@ -1,0 +1,1 @@
+"""featbench service: REST API, browser portal and the command line (composition root)."""

@@ -1,0 +1,1 @@
+"""Subcommand groups of the ``featbench`` console script."""

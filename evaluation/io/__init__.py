@@ -1,0 +1,1 @@
+"""Reading and writing meshes, benchmark directories and submission bundles."""

@@ -1,0 +1,101 @@
+"""Constants of the featbench-1 scoring protocol (``protocol.md``).
+
+Every result records :data:`PROTOCOL`; results with different ids are never compared.
+"""
+
+from __future__ import annotations
+
+import math
+
+PROTOCOL_VERSION = 1
+
+#: Protocol options in the order of protocol.md section 8, with their defaults.
+DEFAULT_OPTIONS: dict[str, str] = {
+    "ball": "closed",
+    "rep": "Y2X",
+    "reg": "voronoi-area",
+    "sym": "off",
+    "roc": "macro",
+    "mu": "exact|mc1e6",
+    "geo": "mmp",
+}
+
+
+def protocol_id(**overrides: str) -> str:
+    """The protocol identifier, e.g. ``featbench-1:ball=closed,...,geo=mmp``.
+
+    Parameters
+    ----------
+    **overrides
+        Option values replacing the defaults (keys of :data:`DEFAULT_OPTIONS`).
+    """
+    unknown = set(overrides) - set(DEFAULT_OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown protocol option(s): {sorted(unknown)}")
+    opts = {**DEFAULT_OPTIONS, **overrides}
+    return f"featbench-{PROTOCOL_VERSION}:" + ",".join(f"{k}={v}" for k, v in opts.items())
+
+
+def parse_protocol_id(pid: str) -> dict[str, str]:
+    """Split a protocol id into its options; raises ``ValueError`` on a malformed id."""
+    head, _, tail = pid.partition(":")
+    if not head.startswith("featbench-") or not tail:
+        raise ValueError(f"malformed protocol id {pid!r}")
+    out: dict[str, str] = {"version": head.removeprefix("featbench-")}
+    for item in tail.split(","):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise ValueError(f"malformed protocol option {item!r} in {pid!r}")
+        out[key] = value
+    return out
+
+
+PROTOCOL = protocol_id()
+
+#: Contract class ids, and the order of the rows of the paper's tables (topology last).
+CLASSES_ALL = (
+    "isometry", "topology", "rasterize", "view", "partial", "microholes", "holes",
+    "scaling", "affine", "noise", "shotnoise", "sampling",
+)
+TABLE_ROW_ORDER = (
+    "isometry", "rasterize", "sampling", "holes", "microholes", "scaling", "affine",
+    "noise", "shotnoise", "partial", "view", "topology",
+)
+ROW_LABELS = {
+    "isometry": "Isometry", "rasterize": "Rasterization", "sampling": "Sampling",
+    "holes": "Holes", "microholes": "Micro holes", "scaling": "Scaling", "affine": "Affine",
+    "noise": "Noise", "shotnoise": "Shot noise", "partial": "Partial", "view": "View",
+    "topology": "Topology",
+}
+DEFAULT_CLASSES = tuple(c for c in TABLE_ROW_ORDER if c != "topology")
+STRENGTHS = (1, 2, 3, 4, 5)
+
+TRACKS = (
+    "point-detection", "region-detection", "point-description", "region-description",
+    "dense-description",
+)
+DETECTION_TRACKS = ("point-detection", "region-detection")
+
+#: rho = RHO_FACTOR * sqrt(area of the null): 5.0 on TOSCA michael0 (contract.md).
+RHO_FACTOR = 0.035
+#: Default region overlap threshold (protocol.md section 3, decision 10: ``>=``).
+REGION_OVERLAP = 0.7
+#: Curve grids: rho * i / 20 for point repeatability, overlap i / 20 for regions.
+N_CURVE_STEPS = 20
+
+
+def default_rho(null_area: float) -> float:
+    """The default rho for a null shape of the given surface area (null units)."""
+    if not (null_area > 0 and math.isfinite(null_area)):
+        raise ValueError(f"null_area must be positive and finite, got {null_area!r}")
+    return RHO_FACTOR * math.sqrt(null_area)
+
+
+def rho_grid(rho: float) -> list[float]:
+    """The fixed rho grid ``[rho * i / 20 for i in 0..20]``; its last value is rho exactly."""
+    return [rho * i / N_CURVE_STEPS for i in range(N_CURVE_STEPS + 1)]
+
+
+def overlap_grid() -> list[float]:
+    """The fixed overlap grid ``[i / 20 for i in 0..20]``."""
+    return [i / N_CURVE_STEPS for i in range(N_CURVE_STEPS + 1)]

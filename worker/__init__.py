@@ -1,0 +1,1 @@
+"""Celery worker: a thin adapter running evaluation code for the service."""
