@@ -1,0 +1,1 @@
+"""The transformation suite of transforms.md: one module per class, see :mod:`.registry`."""
