@@ -309,3 +309,31 @@ def one_hot_bary(y_to_x: IndexArray, null_faces: Faces, n_x: int
     has = y_face >= 0
     y_bary[np.flatnonzero(has), corner[y_to_x[has]]] = 1.0
     return y_face, y_bary
+
+
+def identity_maps(n: int) -> tuple[IndexArray, IndexArray]:
+    """Identity ground truth (spec §2.2): ``y_to_x = x_to_y = arange(n)``."""
+    return np.arange(n, dtype=np.int64), np.arange(n, dtype=np.int64)
+
+
+def check_strength(strength: int, table: tuple[Any, ...] | dict[int, Any]) -> Any:
+    """The table entry of ``strength`` (1-based); ``ValueError`` naming the valid range."""
+    k = int(strength)
+    if isinstance(table, dict):
+        if k not in table:
+            raise ValueError(f"strength must be one of {sorted(table)}, got {strength}")
+        return table[k]
+    if not 1 <= k <= len(table):
+        raise ValueError(f"strength must be in 1..{len(table)}, got {strength}")
+    return table[k - 1]
+
+
+def vertex_normals(shape: Shape) -> npt.NDArray[np.float64]:
+    """(V,) unit area-weighted vertex normals (zero where undefined)."""
+    v, f = shape.vertices, shape.faces
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # 2 * area * unit normal
+    n = np.zeros_like(v)
+    for i in range(3):
+        np.add.at(n, f[:, i], fn)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
