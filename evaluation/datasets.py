@@ -1,0 +1,300 @@
+"""Build a benchmark directory: a null shape, its transformed shapes and their ground truth.
+
+:func:`build` follows transforms.md: a per-shape rng from
+``SeedSequence([seed, CI[cls], k, crc32(null_id), 0])`` (§1.1), the transform, the QA of
+§7.2 (a failure aborts, naming the shape and the check), the seeded shuffle of §2.3 (its
+rng ends in 1), then the files of contract.md plus a preview PNG per shape.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import zlib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from evaluation.io.benchmark import TransformedSpec, write_benchmark
+from evaluation.io.meshes import load_mesh
+from evaluation.protocol import DEFAULT_CLASSES, STRENGTHS, default_rho
+from evaluation.transforms import qa as qa_checks
+from evaluation.transforms import registry
+from evaluation.transforms.base import CLASS_INDEX, NullContext, TransformResult
+from evaluation.types import Shape, make_correspondence
+
+#: Version of the generator recorded in every manifest (bump with any recipe change).
+GENERATOR_VERSION = "featbench-transforms-1"
+BUILTIN_SOURCE = "builtin:human-v1"
+VERTEX_ORDERS = ("shuffled", "preserved")
+#: npz keys holding one row per Y vertex (permuted by the shuffle).
+PER_Y_KEYS = ("y_face", "y_bary", "y_dist", "outlier", "weld_group")
+PREVIEW_DIR = "previews"
+PREVIEW_SIZE = 256
+
+
+@dataclass(frozen=True)
+class NullSource:
+    """A null mesh with its poses and where they came from.
+
+    Attributes
+    ----------
+    shape : Shape
+    name : str
+        The null's name: shape ids are ``<name>.null.0`` and ``<name>.<class>.<k>``.
+    source : str
+        ``builtin:human-v1`` or ``sha256:<hex>`` of the null file.
+    poses : tuple of Shape
+        Isometry poses (recipe A), possibly empty.
+    pose_sources : tuple of str
+    """
+
+    shape: Shape
+    name: str
+    source: str
+    poses: tuple[Shape, ...] = ()
+    pose_sources: tuple[str, ...] = ()
+    ignores_seed: bool = False
+
+
+@dataclass
+class BuildReport:
+    """What :func:`build` did: the directory, per-shape seconds and QA values."""
+
+    root: Path
+    seconds: dict[str, float] = field(default_factory=dict)
+    qa: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
+
+
+def default_name(path: str | os.PathLike[str]) -> str:
+    """``michael0.off`` -> ``michael`` (trailing digits and non-id characters dropped)."""
+    stem = Path(path).stem.rstrip("0123456789") or Path(path).stem
+    clean = "".join(c if c.isalnum() or c in "_-" else "_" for c in stem)
+    return clean or "null"
+
+
+def load_null(null: str | os.PathLike[str] | None = None,
+              poses: Sequence[str | os.PathLike[str]] = (), name: str | None = None
+              ) -> NullSource:
+    """The null of a build: a mesh file (with optional pose files) or the built-in human."""
+    if null is None:
+        if poses:
+            raise ValueError("--poses needs --null (the built-in human has its own poses)")
+        from evaluation.builtin.human import human_null, human_poses
+
+        return NullSource(human_null(), name or "human", BUILTIN_SOURCE, tuple(human_poses()),
+                          tuple(f"{BUILTIN_SOURCE}:P{i}" for i in range(1, 6)),
+                          ignores_seed=True)
+    shape = load_mesh(null)
+    loaded = tuple(load_mesh(p, shape_id=Path(p).stem) for p in poses)
+    for p, pose in zip(poses, loaded, strict=True):
+        if pose.n_vertices != shape.n_vertices:
+            raise ValueError(f"{p}: {pose.n_vertices} vertices, the null has {shape.n_vertices}")
+    return NullSource(shape, name or default_name(null), file_sha256(null), loaded,
+                      tuple(file_sha256(p) for p in poses))
+
+
+def seed_entropy(seed: int, cls: str, strength: int, null_id: str, stream: int) -> list[int]:
+    """``[seed, CI[cls], k, crc32(null_id), stream]``: stream 0 transforms, 1 shuffles."""
+    return [int(seed), CLASS_INDEX[cls], int(strength), zlib.crc32(null_id.encode("utf-8")),
+            int(stream)]
+
+
+def shape_rng(entropy: Sequence[int]) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(list(entropy)))
+
+
+def shuffle(result: TransformResult, rng: np.random.Generator) -> TransformResult:
+    """Apply the seeded vertex permutation pi of §2.3 (new vertex i = old vertex pi[i]).
+
+    Faces are remapped, ``y_to_x <- y_to_x[pi]``, ``x_to_y <- pi^-1[x_to_y]`` (-1 kept) and
+    per-Y-vertex extras are permuted.
+    """
+    n = result.shape.n_vertices
+    pi = rng.permutation(n)
+    inv = np.empty(n, dtype=np.int64)
+    inv[pi] = np.arange(n, dtype=np.int64)
+    x_to_y = np.where(result.x_to_y >= 0, inv[np.maximum(result.x_to_y, 0)], -1)
+    extras = {k: (np.asarray(v)[pi] if k in PER_Y_KEYS and len(v) == n else v)
+              for k, v in result.extras.items()}
+    return TransformResult(
+        Shape(result.shape.vertices[pi], inv[result.shape.faces]), result.y_to_x[pi],
+        x_to_y.astype(np.int64), dict(result.params), extras, dict(result.qa),
+    )
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.bool_ | bool):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating | float):
+        return float(value)
+    return value
+
+
+def null_info(src: NullSource, ctx: NullContext) -> dict[str, Any]:
+    """Per-null manifest fields of §1.5."""
+    s = ctx.shape
+    return {"area": ctx.area, "L": ctx.L, "h": ctx.h, "n_faces": s.n_faces,
+            "bbox_diag": ctx.bbox_diag, "source": src.source,
+            "poses": list(src.pose_sources)}
+
+
+def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
+                 strengths: Sequence[int], seed: int, vertex_order: str, root: Path,
+                 previews: bool, report: BuildReport, advance: Callable[[str], None]
+                 ) -> Iterator[TransformedSpec]:
+    import time
+
+    null_id = ctx.null_id
+    eff_seed = 0 if src.ignores_seed else seed
+    for cls in classes:
+        fn = registry.get(cls)
+        qas: list[dict[str, Any]] = []
+        for k in strengths:
+            shape_id = f"{src.name}.{cls}.{k}"
+            advance(shape_id)
+            t0 = time.perf_counter()
+            ent = seed_entropy(eff_seed, cls, k, null_id, 0)
+            result = fn(ctx, k, shape_rng(ent))
+            qa = qa_checks.check(ctx, cls, k, result, shape_id)
+            qas.append(qa)
+            shuffle_ent = seed_entropy(eff_seed, cls, k, null_id, 1)
+            if vertex_order == "shuffled":
+                result = shuffle(result, shape_rng(shuffle_ent))
+            corr = make_correspondence(result.y_to_x, result.x_to_y, n_y=result.shape.n_vertices,
+                                       n_x=ctx.shape.n_vertices, where=shape_id)
+            params = {**_jsonable(result.params), "seed_entropy": ent,
+                      "shuffle_entropy": shuffle_ent if vertex_order == "shuffled" else None}
+            if previews:
+                from evaluation.previews import write_preview
+
+                write_preview(result.shape, root / PREVIEW_DIR / f"{shape_id}.png", PREVIEW_SIZE)
+            report.qa[shape_id] = _jsonable(qa)
+            report.seconds[shape_id] = time.perf_counter() - t0
+            yield TransformedSpec(shape_id, null_id, cls, k,
+                                  Shape(result.shape.vertices, result.shape.faces, shape_id),
+                                  corr, params=params, qa=_jsonable(qa),
+                                  extras=dict(result.extras))
+        qa_checks.check_monotone(cls, list(strengths), qas, null_id)
+
+
+def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSource | None = None,
+          poses: Sequence[str | os.PathLike[str]] = (), name: str | None = None,
+          classes: Sequence[str] | None = None, strengths: Sequence[int] = STRENGTHS,
+          seed: int = 0, vertex_order: str = "shuffled", rho: float | None = None,
+          previews: bool = True, progress: bool = False,
+          benchmark_name: str | None = None) -> BuildReport:
+    """Build a benchmark directory (contract.md) under ``out``.
+
+    Parameters
+    ----------
+    out : path-like
+        Target directory; its ``shapes/``, ``groundtruth/`` and ``previews/`` are written.
+    null : path-like, NullSource or None
+        The null mesh; ``None`` builds the built-in procedural human.
+    poses : sequence of path-like
+        Isometry poses of the null's triangulation (recipe A), for a mesh ``null``.
+    name : str, optional
+        The null's name in shape ids (default: the file stem without trailing digits).
+    classes : sequence of str, optional
+        Class ids (default: the 11 SHREC'11 classes).
+    seed : int
+        Benchmark seed (ignored by the built-in null and its poses).
+    vertex_order : {"shuffled", "preserved"}
+    rho : float, optional
+        Default ``0.035 * sqrt(area)`` of the null.
+    progress : bool
+        Show a rich progress bar (one step per shape) on stderr.
+
+    Returns
+    -------
+    BuildReport
+    """
+    if vertex_order not in VERTEX_ORDERS:
+        raise ValueError(f"vertex_order must be one of {VERTEX_ORDERS}, got {vertex_order!r}")
+    classes = tuple(DEFAULT_CLASSES if classes is None else classes)
+    unknown = [c for c in classes if c not in CLASS_INDEX]
+    if unknown:
+        raise ValueError(f"unknown class(es) {unknown}; known: {sorted(CLASS_INDEX)}")
+    src = null if isinstance(null, NullSource) else load_null(null, poses, name)
+    null_id = f"{src.name}.null.0"
+    ctx = NullContext(Shape(src.shape.vertices, src.shape.faces, null_id), null_id, src.poses)
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    report = BuildReport(root)
+    if previews:
+        from evaluation.previews import write_preview
+
+        write_preview(ctx.shape, root / PREVIEW_DIR / f"{null_id}.png", PREVIEW_SIZE)
+    extra = {"generator_version": GENERATOR_VERSION,
+             "seed": 0 if src.ignores_seed else int(seed), "vertex_order": vertex_order}
+    total = len(classes) * len(strengths)
+    with _progress(progress, total) as advance:
+        shapes = _make_shapes(src, ctx, classes, strengths, seed, vertex_order, root, previews,
+                              report, advance)
+        write_benchmark(root, benchmark_name or src.name, {null_id: ctx.shape}, shapes,
+                        rho=default_rho(ctx.area) if rho is None else rho,
+                        null_info={null_id: null_info(src, ctx)}, extra=extra)
+    return report
+
+
+class _progress:
+    """A rich progress bar advanced once per shape (a no-op when disabled)."""
+
+    def __init__(self, enabled: bool, total: int):
+        self.enabled, self.total = enabled, total
+        self._bar: Any = None
+
+    def __enter__(self) -> Callable[[str], None]:
+        if not self.enabled:
+            return lambda shape_id: None
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self._bar = Progress(TextColumn("{task.description:<28}"), BarColumn(),
+                             MofNCompleteColumn(), TimeElapsedColumn(),
+                             console=Console(stderr=True))
+        self._bar.__enter__()
+        task = self._bar.add_task("building", total=self.total)
+        started = [False]
+
+        def advance(shape_id: str) -> None:
+            if started[0]:
+                self._bar.advance(task)
+            started[0] = True
+            self._bar.update(task, description=shape_id)
+
+        self._advance = advance
+        self._task = task
+        return advance
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            if exc[0] is None:
+                self._bar.update(self._task, completed=self.total, description="done")
+            self._bar.__exit__(*exc)
