@@ -298,3 +298,17 @@ class _progress:
             if exc[0] is None:
                 self._bar.update(self._task, completed=self.total, description="done")
             self._bar.__exit__(*exc)
+
+
+def contact_sheet_of(root: str | os.PathLike[str], out: str | os.PathLike[str], *,
+                     columns: int = 8, thumb: int = 128) -> Path:
+    """A labelled contact sheet of a built benchmark's previews, in manifest order."""
+    import json
+
+    from evaluation.previews import contact_sheet
+
+    r = Path(root)
+    manifest = json.loads((r / "benchmark.json").read_text(encoding="utf-8"))
+    ids = [s["id"] for s in manifest["shapes"] if (r / PREVIEW_DIR / f"{s['id']}.png").is_file()]
+    return contact_sheet([r / PREVIEW_DIR / f"{i}.png" for i in ids], out, labels=ids,
+                         columns=columns, thumb=thumb)
