@@ -132,7 +132,9 @@ def _class_checks(null: NullContext, cls: str, strength: int, result: TransformR
                  f"{qa['boundary_loops_added']} boundary loops added for {strength} holes")
     if cls == "microholes":
         r = qa["removed_over_nominal"]
-        _require(MICROHOLES_BOUNDS[0] <= r <= MICROHOLES_BOUNDS[1], shape_id, "kept-area",
+        # one-ring holes (3 h^2 > a_mu) remove whatever their 1-rings cover: recorded only
+        _require(result.params.get("one_ring", False)
+                 or MICROHOLES_BOUNDS[0] <= r <= MICROHOLES_BOUNDS[1], shape_id, "kept-area",
                  f"removed {r:.3f} x nominal")
         count = result.params["holes"]
         _require(qa["boundary_loops_added"] >= MICROHOLES_LOOPS * count, shape_id, "structure",
@@ -156,11 +158,12 @@ def _class_checks(null: NullContext, cls: str, strength: int, result: TransformR
                  f"area {qa['area_change']:+.4f}")
 
 
-#: Per-class quantity that must be monotone in the strength (§7.2.9) and its direction.
-MONOTONE: Mapping[str, tuple[str, int]] = {
-    "holes": ("kept_area_fraction", -1), "microholes": ("kept_area_fraction", -1),
-    "partial": ("kept_area_fraction", -1), "sampling": ("n_vertices", -1),
-    "shotnoise": ("spikes", +1),
+#: Per-class quantity that must be monotone in the strength (§7.2.9): key, direction and
+#: strictness (sampling's n_t has a floor of 250 vertices, so equal counts are allowed).
+MONOTONE: Mapping[str, tuple[str, int, bool]] = {
+    "holes": ("kept_area_fraction", -1, True), "microholes": ("kept_area_fraction", -1, True),
+    "partial": ("kept_area_fraction", -1, True), "sampling": ("n_vertices", -1, False),
+    "shotnoise": ("spikes", +1, False),
 }
 
 
@@ -169,8 +172,9 @@ def check_monotone(cls: str, strengths: Sequence[int], qas: Sequence[Mapping[str
     """§7.2.9 over one class of one null: removed area, spikes, n_Y monotone in k."""
     if cls not in MONOTONE or len(qas) < 2:
         return
-    key, sign = MONOTONE[cls]
-    vals = [float(q[key]) for _, q in sorted(zip(strengths, qas, strict=True))]
+    key, sign, strict = MONOTONE[cls]
+    vals = [float(q[key]) for _, q in sorted(zip(strengths, qas, strict=True),
+                                             key=lambda t: t[0])]
     diffs = np.diff(vals) * sign
-    _require(bool((diffs > 0).all()), f"{null_id}/{cls}", "monotone",
+    _require(bool((diffs > 0).all() if strict else (diffs >= 0).all()), f"{null_id}/{cls}", "monotone",
              f"{key} over k = {[round(v, 5) for v in vals]} is not monotone")

@@ -16,7 +16,7 @@ STAR_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [
                      dtype=np.float64)
 
 
-def star_mesh(subdivisions: int = 4) -> Shape:
+def star_mesh(subdivisions: int = 5) -> Shape:
     """An icosphere pushed out along +-x, +-y, +-z into six smooth limbs (tips known)."""
     import trimesh
 
@@ -41,6 +41,12 @@ def star() -> Shape:
 @pytest.fixture(scope="session")
 def star_null(star: Shape) -> NullContext:
     return NullContext(star, "star.null.0")
+
+
+@pytest.fixture(scope="session")
+def fine_star_null() -> NullContext:
+    """A 40,962-vertex star: fine enough that 3 h^2 < a_mu (real micro holes, spec §3.4)."""
+    return NullContext(star_mesh(6), "fine.null.0")
 
 
 @pytest.fixture
