@@ -180,6 +180,7 @@ def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
             shuffle_ent = seed_entropy(eff_seed, cls, k, null_id, 1)
             if vertex_order == "shuffled":
                 result = shuffle(result, shape_rng(shuffle_ent))
+                qa_checks.check(ctx, cls, k, result, shape_id)  # the shuffle keeps every check
             corr = make_correspondence(result.y_to_x, result.x_to_y, n_y=result.shape.n_vertices,
                                        n_x=ctx.shape.n_vertices, where=shape_id)
             params = {**_jsonable(result.params), "seed_entropy": ent,

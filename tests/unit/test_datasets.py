@@ -1,0 +1,191 @@
+"""The dataset builder, its files, the public zip, exporters and the CLI (contract.md)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from evaluation import datasets
+from evaluation.io.benchmark import BenchmarkDir
+from evaluation.io.exporters import export_corr, export_vts
+from evaluation.io.meshes import write_off
+from evaluation.io.public import pack_public
+from evaluation.transforms.base import CLASS_INDEX, TransformResult
+from evaluation.transforms.qa import QAError
+from evaluation.types import Shape
+
+CLASSES = ("scaling", "noise", "holes", "sampling", "partial")
+
+
+def star_shape() -> Shape:
+    ico = trimesh.creation.icosphere(subdivisions=4)
+    u = np.asarray(ico.vertices) / np.linalg.norm(ico.vertices, axis=1, keepdims=True)
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    r = 1.0 + 3.0 * np.exp(-(1.0 - u @ axes.T) / 0.08).sum(axis=1)
+    return Shape(u * r[:, None] * 20.0, np.asarray(ico.faces))
+
+
+@pytest.fixture(scope="module")
+def null_file(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("null") / "star0.off"
+    s = star_shape()
+    write_off(p, s.vertices, s.faces)
+    return p
+
+
+def build_dir(root: Path, null_file: Path, **kw) -> Path:
+    datasets.build(root, null=null_file, classes=kw.pop("classes", CLASSES), **kw)
+    return root
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory, null_file) -> Path:
+    return build_dir(tmp_path_factory.mktemp("b") / "bench", null_file)
+
+
+def tree_digest(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_manifest_fields(built: Path, null_file: Path):
+    m = json.loads((built / "benchmark.json").read_text())
+    assert m["generator_version"] == datasets.GENERATOR_VERSION
+    assert m["seed"] == 0 and m["vertex_order"] == "shuffled"
+    assert m["classes"] == list(CLASSES)
+    null = m["nulls"][0]
+    assert null["id"] == "star.null.0"
+    assert null["source"] == "sha256:" + hashlib.sha256(null_file.read_bytes()).hexdigest()
+    np.testing.assert_allclose(m["rho"], 0.035 * np.sqrt(null["area"]), rtol=1e-15)
+    np.testing.assert_allclose(null["h"], np.sqrt(null["area"] / null["n_vertices"]), rtol=1e-15)
+    assert len(m["shapes"]) == 1 + 5 * len(CLASSES)
+    crc = zlib.crc32(b"star.null.0")
+    for s in m["shapes"][1:]:
+        assert s["params"]["seed_entropy"] == [0, CLASS_INDEX[s["class"]], s["strength"], crc, 0]
+        assert s["params"]["shuffle_entropy"][-1] == 1
+        assert s["qa"]["n_vertices"] == s["n_vertices"]
+
+
+def test_ground_truth_read_back_exact(built: Path):
+    bench = BenchmarkDir(built)
+    x = bench.load_shape("star.null.0")
+    for entry in bench.manifest.shapes:
+        if entry.is_null:
+            continue
+        y = bench.load_shape(entry.id)
+        gt = bench.load_ground_truth(entry.id)
+        assert gt.y_to_x.dtype == np.int64 and gt.x_to_y.dtype == np.int64
+        np.testing.assert_array_equal(gt.x_to_y[gt.y_to_x], np.arange(y.n_vertices))
+        if entry.cls in ("holes", "partial", "sampling"):
+            # bitwise after the OFF round trip (17 significant digits)
+            np.testing.assert_array_equal(y.vertices, x.vertices[gt.y_to_x])
+        if entry.cls in ("holes", "partial"):
+            assert int((gt.x_to_y == -1).sum()) == x.n_vertices - y.n_vertices
+        if entry.cls in ("scaling", "noise", "sampling"):
+            assert int((gt.x_to_y == -1).sum()) == 0
+        if entry.cls in ("scaling", "noise"):
+            assert sorted(gt.y_to_x.tolist()) == list(range(x.n_vertices))
+            # shuffled: the identity order would leak the ground truth
+            assert (gt.y_to_x == np.arange(x.n_vertices)).mean() < 0.01
+
+
+def test_same_seed_byte_identical_new_seed_changes_random_classes(built, null_file, tmp_path):
+    again = build_dir(tmp_path / "again", null_file)
+    assert tree_digest(again) == tree_digest(built)
+    other = tree_digest(build_dir(tmp_path / "seed1", null_file, seed=1, classes=("noise",),
+                                  previews=False))
+    base = tree_digest(built)
+    assert other["shapes/star.null.0.off"] == base["shapes/star.null.0.off"]
+    assert other["shapes/star.noise.1.off"] != base["shapes/star.noise.1.off"]
+
+
+def test_preserved_order_is_the_shuffle_undone(built, null_file, tmp_path):
+    pres = BenchmarkDir(build_dir(tmp_path / "pres", null_file, classes=("noise", "holes"),
+                                  vertex_order="preserved", previews=False))
+    shuf = BenchmarkDir(built)
+    for sid in ("star.noise.2", "star.holes.3"):
+        gp, gs = pres.load_ground_truth(sid), shuf.load_ground_truth(sid)
+        yp, ys = pres.load_shape(sid), shuf.load_shape(sid)
+        # same kept null vertices, and each lands at the same position
+        np.testing.assert_array_equal(np.sort(gs.y_to_x), gp.y_to_x)
+        np.testing.assert_array_equal(ys.vertices[gs.x_to_y[gp.y_to_x]], yp.vertices)
+
+
+def test_previews_and_contact_sheet(built: Path, tmp_path: Path):
+    from PIL import Image
+
+    pngs = sorted((built / "previews").glob("*.png"))
+    assert len(pngs) == 1 + 5 * len(CLASSES)
+    with Image.open(pngs[0]) as im:
+        assert im.size == (256, 256)
+        a = np.asarray(im.convert("L"))
+    assert 0.02 < (a < 250).mean() < 0.9  # something was drawn, not everything
+    sheet = datasets.contact_sheet_of(built, tmp_path / "sheet.png", columns=6, thumb=64)
+    with Image.open(sheet) as im:
+        assert im.size == (6 * 64, 5 * (64 + 12))
+
+
+def test_pack_has_no_ground_truth_nor_seeds(built: Path, tmp_path: Path):
+    z = pack_public(built, tmp_path / "public.zip")
+    with zipfile.ZipFile(z) as zf:
+        names = zf.namelist()
+        m = json.loads(zf.read("benchmark.json"))
+    assert not any("groundtruth" in n or n.endswith(".npz") for n in names)
+    assert sum(n.startswith("shapes/") for n in names) == 1 + 5 * len(CLASSES)
+    assert "seed" not in m and all("params" not in s for s in m["shapes"])
+    again = pack_public(built, tmp_path / "public2.zip")
+    assert z.read_bytes() == again.read_bytes()
+
+
+def test_exporters(built: Path, tmp_path: Path):
+    bench = BenchmarkDir(built)
+    with pytest.raises(ValueError, match="shapes/"):
+        export_vts(bench, "star.holes.2", built / "shapes")
+    vts, xvts = export_vts(bench, "star.holes.2", tmp_path)
+    gt = bench.load_ground_truth("star.holes.2")
+    np.testing.assert_array_equal(np.loadtxt(vts, dtype=np.int64), gt.y_to_x + 1)
+    np.testing.assert_array_equal(np.loadtxt(xvts, dtype=np.int64), gt.x_to_y + 1)
+    rows = np.loadtxt(export_corr(bench, "star.holes.2", tmp_path))
+    assert rows.shape == (int((gt.y_to_x >= 0).sum()), 8)
+    x, y = bench.load_shape("star.null.0"), bench.load_shape("star.holes.2")
+    # the one-hot null corner is the GT vertex; the one-hot Y corner is the Y vertex itself
+    x_corner = x.faces[rows[:, 0].astype(int) - 1, np.argmax(rows[:, 1:4], axis=1)]
+    y_corner = y.faces[rows[:, 4].astype(int) - 1, np.argmax(rows[:, 5:8], axis=1)]
+    np.testing.assert_array_equal(gt.y_to_x[y_corner], x_corner)
+    np.testing.assert_array_equal(np.sort(y_corner), np.arange(y.n_vertices))
+
+
+def test_qa_failure_aborts_naming_shape_and_check(null_file, tmp_path, monkeypatch):
+    from evaluation.transforms import registry
+
+    def broken(null, strength, rng):
+        n = null.shape.n_vertices
+        return TransformResult(null.shape, np.arange(n), np.zeros(n, dtype=np.int64))
+
+    monkeypatch.setattr(registry, "get", lambda name: broken)
+    with pytest.raises(QAError, match=r"star\.noise\.1: QA check 'consistency'"):
+        datasets.build(tmp_path / "bad", null=null_file, classes=("noise",), previews=False)
+
+
+def test_cli_build_and_pack(null_file, tmp_path, capsys):
+    from app.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["dataset", "build", "--out", str(out), "--null", str(null_file),
+                 "--name", "ball", "--classes", "scaling,noise", "--seed", "3",
+                 "--quiet", "--no-previews"]) == 0
+    m = json.loads((out / "benchmark.json").read_text())
+    assert [s["id"] for s in m["shapes"]][:3] == ["ball.null.0", "ball.scaling.1",
+                                                  "ball.scaling.2"]
+    assert m["seed"] == 3
+    assert main(["dataset", "pack", str(out), "--out", str(tmp_path / "p.zip")]) == 0
+    assert main(["dataset", "build", "--out", str(tmp_path / "x"), "--null", str(null_file),
+                 "--classes", "nosuch", "--quiet"]) == 2
+    assert "unknown class" in capsys.readouterr().err
