@@ -236,6 +236,13 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
     unknown = [c for c in classes if c not in CLASS_INDEX]
     if unknown:
         raise ValueError(f"unknown class(es) {unknown}; known: {sorted(CLASS_INDEX)}")
+    for cls in classes:  # fail before any work if a class module is missing
+        try:
+            registry.get(cls)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"evaluation.transforms.{cls}":
+                raise
+            raise ValueError(f"class {cls!r} is not available in this version") from exc
     src = null if isinstance(null, NullSource) else load_null(null, poses, name)
     null_id = f"{src.name}.null.0"
     ctx = NullContext(Shape(src.shape.vertices, src.shape.faces, null_id), null_id, src.poses)

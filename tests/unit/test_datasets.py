@@ -189,3 +189,41 @@ def test_cli_build_and_pack(null_file, tmp_path, capsys):
     assert main(["dataset", "build", "--out", str(tmp_path / "x"), "--null", str(null_file),
                  "--classes", "nosuch", "--quiet"]) == 2
     assert "unknown class" in capsys.readouterr().err
+
+
+TOSCA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "tosca"
+
+
+@pytest.mark.slow
+@pytest.mark.tosca
+@pytest.mark.skipif(not (TOSCA / "michael5.off").is_file(), reason="TOSCA meshes not present")
+def test_tosca_isometry_recipe_a_equals_the_pose(tmp_path):
+    from evaluation.io.meshes import load_mesh
+
+    root = tmp_path / "michael"
+    datasets.build(root, null=TOSCA / "michael0.off",
+                   poses=[TOSCA / f"michael{i}.off" for i in range(1, 6)],
+                   classes=("isometry",), previews=False)
+    bench = BenchmarkDir(root)
+    assert bench.manifest.shape("michael.isometry.3").n_vertices == 52565
+    for k in (1, 3, 5):
+        pose = load_mesh(TOSCA / f"michael{k}.off")
+        y = bench.load_shape(f"michael.isometry.{k}")
+        gt = bench.load_ground_truth(f"michael.isometry.{k}")
+        np.testing.assert_array_equal(y.vertices, pose.vertices[gt.y_to_x])  # bitwise
+        entry = bench.manifest.shape(f"michael.isometry.{k}")
+        assert entry.extra["params"]["recipe"] == "A"
+        # TOSCA's own distortion levels (spec §3.1: p95 15-20 %)
+        assert 0.10 < entry.extra["qa"]["edge_change_p95"] < 0.25
+
+
+@pytest.mark.slow
+def test_builtin_null_ignores_the_seed(tmp_path):
+    a = tmp_path / "a"
+    datasets.build(a, classes=("scaling",), seed=0, previews=False)
+    b = tmp_path / "b"
+    datasets.build(b, classes=("scaling",), seed=5, previews=False)
+    m = json.loads((b / "benchmark.json").read_text())
+    assert m["seed"] == 0 and m["nulls"][0]["source"] == "builtin:human-v1"
+    assert m["shapes"][0]["id"] == "human.null.0"
+    assert tree_digest(a) == tree_digest(b)
