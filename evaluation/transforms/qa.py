@@ -103,6 +103,10 @@ def check(null: NullContext, cls: str, strength: int, result: TransformResult,
     if kind in ("subset", "downsample"):
         _require(np.array_equal(y.vertices, x.vertices[y2x]), shape_id, "exactness",
                  "a kept vertex moved")
+    if cls == "isometry" and result.params.get("recipe") == "A":
+        pose = null.poses[int(result.params["pose"]) - 1]
+        _require(np.array_equal(y.vertices, pose.vertices[y2x]), shape_id, "exactness",
+                 "isometry A differs from its pose")
     if cls in ("scaling", "affine"):
         t = result.extras["transform"]
         expect = x.vertices[y2x] @ t[:3, :3].T + t[:3, 3]
@@ -163,7 +167,7 @@ def _class_checks(null: NullContext, cls: str, strength: int, result: TransformR
 MONOTONE: Mapping[str, tuple[str, int, bool]] = {
     "holes": ("kept_area_fraction", -1, True), "microholes": ("kept_area_fraction", -1, True),
     "partial": ("kept_area_fraction", -1, True), "sampling": ("n_vertices", -1, False),
-    "shotnoise": ("spikes", +1, False),
+    "shotnoise": ("spikes", +1, False), "view": ("kept_area_fraction", -1, False),
 }
 
 
