@@ -70,7 +70,7 @@ def cmd_build(args: argparse.Namespace) -> int:
                        classes=_classes(args.classes), seed=args.seed,
                        vertex_order=args.vertex_order, previews=not args.no_previews,
                        progress=not args.quiet)
-    except QAError as exc:
+    except (QAError, RuntimeError) as exc:  # QA failure or a recipe that found no solution
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError) as exc:
