@@ -48,6 +48,8 @@ def _representatives(x: np.ndarray, points: np.ndarray, mapping: np.ndarray) -> 
     first = np.r_[True, mapping[order][1:] != mapping[order][:-1]]
     rep = np.full(len(points), -1, dtype=np.int64)
     rep[mapping[order][first]] = order[first]
+    if (rep < 0).any():
+        raise RuntimeError("fast-simplification produced a vertex with an empty cluster")
     return rep
 
 
