@@ -1,0 +1,207 @@
+"""Rasterize (transforms.md §3.12): voxelise, close, re-mesh; resampled ground truth.
+
+1. Grid points every v over the bounding box grown by 3 v (v = voxel, table below).
+2. occ = libigl ``fast_winding_number`` > 0.5 (:mod:`.voxelize`).
+3. One 6-connected ``ndimage.binary_closing`` fuses near-contacts.
+4. scikit-image ``marching_cubes(closed, 0.5)``, oriented outward, then ``largest_comp``.
+5. If n_Y > n_X, fast-simplification decimates to about n_X vertices (2 n_X − 4 faces); the
+   bridge flags follow the collapses (a merged vertex is a bridge if any member was).
+
+**Bridges.** Each marching-cubes vertex lies mid-way on a grid edge between an inside and an
+outside point; it is a bridge if the closing added the inside one.  A bridge face has a
+bridge vertex.
+
+**Ground truth** (resampled, §2.2): libigl ``point_mesh_squared_distance`` and
+``barycentric_coordinates`` both ways; the map takes the largest-weight corner (ties: the
+lowest vertex index).  ``y_to_x = −1`` for bridges, a closest point farther than √3 v or a
+normal dot < 0; ``x_to_y = −1`` farther than √3 v, normal dot < 0.5 or on a bridge face.
+Finally every x with ``x = y_to_x[y]`` for some y but ``x_to_y[x] = −1`` takes the nearest
+such y, so ``x_to_y[y_to_x[y]] ≥ 0``.  Extras: ``y_face``, ``y_bary`` (−1 / 0 where
+``y_to_x = −1``) and ``y_dist``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from evaluation.geometry.topology import unique_edges
+from evaluation.transforms.base import NullContext, TransformResult
+from evaluation.transforms.common import largest_comp
+from evaluation.transforms.voxelize import occupancy
+from evaluation.types import Shape
+
+#: strength -> voxel / L.
+VOXEL_OVER_L: dict[int, float] = {1: 0.005, 2: 0.007, 3: 0.010, 4: 0.014, 5: 0.020}
+PAD = 3                      # grid margin around the bounding box, voxels
+MAX_DIST = np.sqrt(3.0)      # GT points farther than √3 v are −1
+Y_TO_X_MIN_DOT = 0.0         # y_to_x = −1 when n_y · n_X(face) < 0
+X_TO_Y_MIN_DOT = 0.5         # x_to_y = −1 when n_x · n_Y(face) < 0.5
+
+
+def _signed_volume(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64]) -> float:
+    return float(np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6)
+
+
+def face_normals(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64]) -> np.ndarray:
+    """(F, 3) unit face normals (zero for degenerate faces)."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+
+
+def vertex_normals(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64]) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros_like(v)
+    for i in range(3):
+        np.add.at(out, f[:, i], n)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+
+
+def closest_points(points: npt.NDArray[np.float64], v: npt.NDArray[np.float64],
+                   f: npt.NDArray[np.int64]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point on the mesh (v, f) of every point: distance, face, barycentric (P, 3)."""
+    import igl
+
+    sq, face, c = igl.point_mesh_squared_distance(np.ascontiguousarray(points), v, f)
+    face = np.asarray(face, dtype=np.int64)
+    tri = f[face]
+    bary = np.asarray(igl.barycentric_coordinates(
+        np.ascontiguousarray(c), np.ascontiguousarray(v[tri[:, 0]]),
+        np.ascontiguousarray(v[tri[:, 1]]), np.ascontiguousarray(v[tri[:, 2]])))
+    return np.sqrt(np.maximum(np.asarray(sq), 0.0)), face, bary
+
+
+def largest_corner(bary: npt.NDArray[np.float64], tri: npt.NDArray[np.int64]) -> np.ndarray:
+    """Vertex of the largest barycentric weight of each row (ties: lowest vertex index)."""
+    top = bary == bary.max(axis=1, keepdims=True)
+    cand = np.where(top, tri, np.iinfo(np.int64).max)
+    return cand.min(axis=1)
+
+
+def marching_cubes_mesh(closed: npt.NDArray[np.bool_], occ: npt.NDArray[np.bool_],
+                        lo: npt.NDArray[np.float64], voxel: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Marching cubes of the closed grid; vertices, faces (outward) and bridge flags."""
+    from skimage.measure import marching_cubes
+
+    vi, faces, _, _ = marching_cubes(closed.astype(np.float64), 0.5)
+    vi = np.asarray(vi, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    # each vertex sits half-way along one grid axis between two grid points
+    lo_ijk = np.floor(vi).astype(np.int64)
+    hi_ijk = np.ceil(vi).astype(np.int64)
+    closed_lo = closed[lo_ijk[:, 0], lo_ijk[:, 1], lo_ijk[:, 2]]
+    inside = np.where(closed_lo[:, None], lo_ijk, hi_ijk)
+    bridge = ~occ[inside[:, 0], inside[:, 1], inside[:, 2]]
+    verts = lo + vi * voxel
+    if _signed_volume(verts, faces) < 0:
+        faces = faces[:, ::-1].copy()
+    return verts, faces, bridge
+
+
+def decimate(verts: np.ndarray, faces: np.ndarray, bridge: np.ndarray,
+             n_target: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """fast-simplification to 2 n_target − 4 faces, carrying the bridge flags (any member)."""
+    import fast_simplification as fs
+
+    tri = faces.astype(np.int32)
+    pts, f2, collapses = fs.simplify(verts, tri, target_count=int(2 * n_target - 4),
+                                     return_collapses=True)
+    _, f_r, mapping = fs.replay_simplification(verts, tri, collapses)
+    mapping = np.asarray(mapping, dtype=np.int64)
+    if len(f_r) != len(f2) or mapping.max() >= len(pts):
+        raise RuntimeError("fast-simplification replay does not match the decimation")
+    flags = np.zeros(len(pts), dtype=bool)
+    np.logical_or.at(flags, mapping, bridge)
+    f2 = np.asarray(f2, dtype=np.int64)
+    ok = (f2[:, 0] != f2[:, 1]) & (f2[:, 1] != f2[:, 2]) & (f2[:, 0] != f2[:, 2])
+    return np.asarray(pts, dtype=np.float64), f2[ok], flags
+
+
+def resampled_maps(x: Shape, y: Shape, bridge: npt.NDArray[np.bool_], voxel: float,
+                   x_outward: bool) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray],
+                                             dict[str, Any]]:
+    """y_to_x, x_to_y, extras and counts of the resampled ground truth (module docstring)."""
+    max_d = MAX_DIST * voxel
+    sgn = 1.0 if x_outward else -1.0
+    nxf, nxv = sgn * face_normals(x.vertices, x.faces), sgn * vertex_normals(x.vertices, x.faces)
+    nyf, nyv = face_normals(y.vertices, y.faces), vertex_normals(y.vertices, y.faces)
+    # Y -> X
+    dy, fy, by = closest_points(y.vertices, x.vertices, x.faces)
+    y_to_x = largest_corner(by, x.faces[fy])
+    dot_y = np.einsum("ij,ij->i", nyv, nxf[fy])
+    bad_y = bridge | (dy > max_d) | (dot_y < Y_TO_X_MIN_DOT)
+    y_to_x[bad_y] = -1
+    # X -> Y
+    dx, fx, bx = closest_points(x.vertices, y.vertices, y.faces)
+    x_to_y = largest_corner(bx, y.faces[fx])
+    bridge_face = bridge[y.faces].any(axis=1)
+    dot_x = np.einsum("ij,ij->i", nxv, nyf[fx])
+    x_to_y[(dx > max_d) | (dot_x < X_TO_Y_MIN_DOT) | bridge_face[fx]] = -1
+    # x_to_y[y_to_x[y]] >= 0: an uncovered target takes its nearest source y (ties: lowest y)
+    ys = np.flatnonzero(y_to_x >= 0)
+    xs = y_to_x[ys]
+    need = x_to_y[xs] < 0
+    ys, xs = ys[need], xs[need]
+    repaired = 0
+    if len(ys):
+        dist = np.linalg.norm(y.vertices[ys] - x.vertices[xs], axis=1)
+        order = np.lexsort((ys, dist, xs))
+        xs_o, ys_o = xs[order], ys[order]
+        first = np.r_[True, xs_o[1:] != xs_o[:-1]]
+        x_to_y[xs_o[first]] = ys_o[first]
+        repaired = int(first.sum())
+    y_face = np.where(y_to_x >= 0, fy, -1).astype(np.int64)
+    y_bary = np.where((y_to_x >= 0)[:, None], by, 0.0)
+    extras = {"y_face": y_face, "y_bary": y_bary, "y_dist": dy.astype(np.float64)}
+    counts = {"y_minus_one_bridge": int(bridge.sum()), "x_to_y_repaired": repaired,
+              "y_minus_one_far": int(((dy > max_d) & ~bridge).sum())}
+    return y_to_x.astype(np.int64), x_to_y.astype(np.int64), extras, counts
+
+
+def transform(null: NullContext, strength: int, rng: np.random.Generator) -> TransformResult:
+    """Rasterize at ``strength`` 1..5: voxel 0.005, 0.007, 0.010, 0.014, 0.020 L.
+
+    Deterministic: ``rng`` is accepted for the common interface and not used.
+    """
+    k = int(strength)
+    if k not in VOXEL_OVER_L:
+        raise ValueError(f"strength must be in 1..5, got {strength}")
+    x = null.shape
+    voxel = VOXEL_OVER_L[k] * null.L
+    bmin, bmax = x.vertices.min(axis=0), x.vertices.max(axis=0)
+    lo = bmin - PAD * voxel
+    dims = tuple(int(d) for d in np.ceil((bmax - bmin) / voxel).astype(np.int64) + 2 * PAD + 1)
+    occ, occ_counts = occupancy(x, lo, voxel, dims)  # type: ignore[arg-type]
+    closed = ndimage.binary_closing(occ, structure=ndimage.generate_binary_structure(3, 1))
+    verts, faces, bridge = marching_cubes_mesh(closed, occ, lo, voxel)
+    y0, kept = largest_comp(Shape(verts, faces))
+    bridge = bridge[kept]
+    n_mc = y0.n_vertices
+    decimated = n_mc > x.n_vertices
+    if decimated:
+        v2, f2, bridge = decimate(y0.vertices, y0.faces, bridge, x.n_vertices)
+        y, kept2 = largest_comp(Shape(v2, f2))
+        bridge = bridge[kept2]
+        if _signed_volume(y.vertices, y.faces) < 0:
+            y = Shape(y.vertices, y.faces[:, ::-1].copy())
+    else:
+        y = y0
+    x_outward = _signed_volume(x.vertices, x.faces) >= 0
+    y_to_x, x_to_y, extras, counts = resampled_maps(x, y, bridge, voxel, x_outward)
+    euler = y.n_vertices - len(unique_edges(y.faces)) + y.n_faces
+    params = {"voxel": float(voxel), "voxel_over_L": VOXEL_OVER_L[k], "pad_voxels": PAD,
+              "grid": list(dims), "max_distance": float(MAX_DIST * voxel),
+              "decimated": bool(decimated), "n_marching_cubes": int(n_mc)}
+    qa = {"bridge_fraction": float(bridge.mean()),
+          "y_minus_one_fraction": float((y_to_x < 0).mean()),
+          "x_minus_one_fraction": float((x_to_y < 0).mean()),
+          "euler_characteristic": int(euler), "genus": int((2 - euler) // 2),
+          "area_ratio": float(y.area / null.area), **counts, **occ_counts}
+    return TransformResult(y, y_to_x, x_to_y, params, extras, qa)
