@@ -45,3 +45,27 @@ def longest_edge(vertices: Vertices, faces: Faces) -> float:
     if len(e) == 0:
         return 0.0
     return float(np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1).max())
+
+
+def face_components(faces: Faces) -> npt.NDArray[np.int64]:
+    """(F,) int64 component label of each face, faces being connected through shared edges.
+
+    Unlike :func:`vertex_components`, two fans that meet only at a vertex ("bowtie") are
+    different components.  Labels are numbered by first face.
+    """
+    n = len(faces)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    fid = np.tile(np.arange(n, dtype=np.int64), 3)
+    order = np.lexsort((e[:, 1], e[:, 0]))
+    e, fid = e[order], fid[order]
+    same = (e[1:, 0] == e[:-1, 0]) & (e[1:, 1] == e[:-1, 1])
+    a, b = fid[:-1][same], fid[1:][same]
+    adj = sp.coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    _, first = np.unique(labels, return_index=True)
+    order2 = np.argsort(first, kind="stable")
+    remap = np.empty_like(order2)
+    remap[order2] = np.arange(len(order2))
+    return remap[labels].astype(np.int64)

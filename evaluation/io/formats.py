@@ -1,0 +1,416 @@
+"""Submission bundles (contract.md): reading, validation with located problems, writing.
+
+A bundle is a zip (or a directory with the same files)::
+
+    manifest.json          {"track": T, "method": "name", "index_base": 0}
+    <shape_id>.pts         point tracks: vertex indices, whitespace separated
+    <shape_id>.regions     region tracks: one region per line, its vertex indices
+
+Every problem is reported at once, located by shape id, file, line and column
+(:class:`~evaluation.errors.Problem`).  Errors make a bundle unscorable; warnings (duplicates,
+empty files, float-written indices) do not.  Zip members are checked before any is read
+(bare names only, no links, entry count, per-entry and total size, compression ratio) and
+read with counted limits, so a hostile archive cannot exhaust memory or disk.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import stat
+import zipfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from evaluation.errors import Problem
+from evaluation.io.benchmark import Manifest
+from evaluation.metrics.regions import dedupe_regions
+from evaluation.metrics.repeatability import dedupe
+from evaluation.protocol import TRACKS
+from evaluation.types import IndexArray
+
+MANIFEST_NAME = "manifest.json"
+#: File suffix holding each track's detections.
+DETECTION_SUFFIX = {
+    "point-detection": ".pts", "point-description": ".pts",
+    "region-detection": ".regions", "region-description": ".regions",
+}
+_INT_RE = re.compile(r"^[+-]?\d+$")
+MAX_PROBLEMS = 1000
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Safety limits for reading bundles (bytes unless stated)."""
+
+    max_entry_bytes: int = 256 * 2**20  # one uncompressed member
+    max_total_bytes: int = 1 * 2**30  # all members, uncompressed
+    max_ratio: float = 100.0  # uncompressed / compressed, per member
+    max_manifest_bytes: int = 64 * 2**10
+
+
+@dataclass
+class Bundle:
+    """A parsed submission.
+
+    Attributes
+    ----------
+    track, method : str
+    index_base : int
+        0 or 1, as declared; indices below are already 0-based.
+    points : dict of shape id -> (k,) int64
+        Deduplicated point detections (first occurrence kept).
+    regions : dict of shape id -> list of (k_i,) int64
+        Deduplicated regions.
+    n_duplicates : dict of shape id -> int
+    problems : list of Problem
+        Everything found (warnings only when the bundle was accepted).
+    """
+
+    track: str
+    method: str
+    index_base: int
+    points: dict[str, IndexArray] = field(default_factory=dict)
+    regions: dict[str, list[IndexArray]] = field(default_factory=dict)
+    n_duplicates: dict[str, int] = field(default_factory=dict)
+    problems: list[Problem] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "error"]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "warning"]
+
+
+class _Source:
+    """Uniform, size-limited access to the members of a zip or a directory."""
+
+    def __init__(self, path: Path, limits: Limits, problems: list[Problem]):
+        self.path = path
+        self.limits = limits
+        self.problems = problems
+        self._zip: zipfile.ZipFile | None = None
+        self.names: list[str] = []
+        self._total = 0
+        if path.is_dir():
+            for p in sorted(path.iterdir()):
+                if p.is_symlink():
+                    self._bad("UNSAFE_MEMBER", p.name, "symbolic links are not accepted")
+                elif p.is_dir():
+                    self._bad("UNSAFE_MEMBER", p.name, "directories are not accepted")
+                else:
+                    self.names.append(p.name)
+        else:
+            try:
+                self._zip = zipfile.ZipFile(path)
+            except (zipfile.BadZipFile, OSError) as exc:
+                self._bad("BAD_ARCHIVE", path.name, f"not a readable zip file: {exc}")
+                return
+            self._check_zip()
+
+    def _bad(self, code: str, file: str, message: str) -> None:
+        self.problems.append(Problem(code, message, file=file))
+
+    def _check_zip(self) -> None:
+        assert self._zip is not None
+        seen: set[str] = set()
+        for info in self._zip.infolist():
+            name = info.filename
+            mode = (info.external_attr >> 16) & 0xFFFF
+            if (name.startswith(("/", "\\")) or ".." in name.split("/") or "\\" in name
+                    or "/" in name.rstrip("/") or re.match(r"^[A-Za-z]:", name)):
+                self._bad("UNSAFE_MEMBER", name, "only bare file names are accepted (no "
+                          "folders, absolute paths or '..'); zip the files, not their folder")
+                continue
+            if info.is_dir():
+                self._bad("UNSAFE_MEMBER", name, "directories are not accepted")
+                continue
+            if stat.S_ISLNK(mode):
+                self._bad("UNSAFE_MEMBER", name, "symbolic links are not accepted")
+                continue
+            if info.flag_bits & 0x1:
+                self._bad("UNSAFE_MEMBER", name, "encrypted members are not accepted")
+                continue
+            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                self._bad("UNSAFE_MEMBER", name, "only stored or deflated members are accepted")
+                continue
+            if name.lower() in seen:
+                self._bad("DUPLICATE_MEMBER", name, "appears twice (names are case-folded)")
+                continue
+            if name.lower().endswith((".zip", ".tar", ".gz", ".tgz", ".7z", ".rar", ".bz2")):
+                self._bad("NESTED_ARCHIVE", name, "nested archives are not accepted")
+                continue
+            if info.file_size > self.limits.max_entry_bytes:
+                self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
+                          f"limit {self.limits.max_entry_bytes}")
+                continue
+            if info.compress_size and info.file_size / info.compress_size > self.limits.max_ratio \
+                    and info.file_size > 2**20:
+                self._bad("COMPRESSION_RATIO", name, "compression ratio above "
+                          f"{self.limits.max_ratio:g}:1 (zip bomb protection)")
+                continue
+            seen.add(name.lower())
+            self.names.append(name)
+
+    def read(self, name: str, limit: int | None = None) -> bytes | None:
+        """Read a member with a counted size limit; ``None`` (and a problem) on failure."""
+        limit = self.limits.max_entry_bytes if limit is None else limit
+        try:
+            if self._zip is not None:
+                fh: io.BufferedIOBase = self._zip.open(name)  # type: ignore[assignment]
+            else:
+                fh = open(self.path / name, "rb")  # noqa: SIM115
+            with fh:
+                data = fh.read(limit + 1)
+        except (OSError, zipfile.BadZipFile, RuntimeError, EOFError) as exc:
+            self._bad("UNREADABLE_MEMBER", name, f"cannot be read: {exc}")
+            return None
+        if len(data) > limit:
+            self._bad("MEMBER_TOO_LARGE", name, f"larger than the limit of {limit} bytes")
+            return None
+        self._total += len(data)
+        if self._total > self.limits.max_total_bytes:
+            self._bad("BUNDLE_TOO_LARGE", name, "total uncompressed size above "
+                      f"{self.limits.max_total_bytes} bytes")
+            return None
+        return data
+
+    def close(self) -> None:
+        if self._zip is not None:
+            self._zip.close()
+
+
+def _tokens(text: str) -> Iterator[tuple[int, int, str]]:
+    """(line, column, token) of every whitespace-separated token, 1-based, '#' comments."""
+    for ln, line in enumerate(text.splitlines(), start=1):
+        line = line.split("#", 1)[0]
+        for col, tok in enumerate(line.split(), start=1):
+            yield ln, col, tok
+
+
+def _parse_index(tok: str) -> tuple[int | None, bool]:
+    """Integer value of a token and whether it was written as a float (``12.0``, ``1.2e+01``)."""
+    if _INT_RE.match(tok):
+        return int(tok), False
+    try:
+        v = float(tok)
+    except ValueError:
+        return None, False
+    if np.isfinite(v) and v == int(v):
+        return int(v), True
+    return None, False
+
+
+def _parse_index_lines(text: str, file: str, shape_id: str, n_vertices: int, base: int,
+                       problems: list[Problem], one_per_line: bool) -> list[list[int]]:
+    """Parse indices per line (regions) or as one list (points), reporting every problem."""
+    lines: dict[int, list[int]] = {}
+    floats = 0
+    for ln, col, tok in _tokens(text):
+        val, was_float = _parse_index(tok)
+        if val is None:
+            problems.append(Problem("NOT_AN_INTEGER", f"{tok!r} is not a vertex index",
+                                    shape_id=shape_id, file=file, line=ln, column=col))
+            continue
+        floats += was_float
+        idx = val - base
+        if not 0 <= idx < n_vertices:
+            problems.append(Problem(
+                "INDEX_OUT_OF_RANGE",
+                f"index {val} is outside [{base}, {n_vertices - 1 + base}] "
+                f"(shape has {n_vertices} vertices, index_base {base})",
+                shape_id=shape_id, file=file, line=ln, column=col))
+            continue
+        lines.setdefault(ln, []).append(idx)
+    if floats:
+        problems.append(Problem("FLOAT_INDEX", f"{floats} indices written as floats were read "
+                                "as integers", severity="warning", shape_id=shape_id, file=file))
+    if one_per_line:
+        return [v for _, v in sorted(lines.items())]
+    return [[i for _, v in sorted(lines.items()) for i in v]]
+
+
+def _read_manifest(src: _Source, problems: list[Problem]) -> dict[str, Any] | None:
+    if MANIFEST_NAME not in src.names:
+        problems.append(Problem("MISSING_MANIFEST", f"the bundle has no {MANIFEST_NAME} "
+                                '(e.g. {"track": "point-detection", "method": "my-method", '
+                                '"index_base": 0})', file=MANIFEST_NAME))
+        return None
+    raw = src.read(MANIFEST_NAME, src.limits.max_manifest_bytes)
+    if raw is None:
+        return None
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        problems.append(Problem("BAD_MANIFEST", f"not valid JSON: {exc}", file=MANIFEST_NAME,
+                                line=line))
+        return None
+    if not isinstance(data, dict):
+        problems.append(Problem("BAD_MANIFEST", "must be a JSON object", file=MANIFEST_NAME))
+        return None
+    return data
+
+
+def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
+                limits: Limits | None = None, expect_track: str | None = None) -> Bundle:
+    """Read and validate a submission against a benchmark's public manifest.
+
+    Parameters
+    ----------
+    path : path-like
+        A zip file or a directory.
+    manifest : Manifest
+        The benchmark's public manifest (shape ids and vertex counts).
+    limits : Limits, optional
+    expect_track : str, optional
+        Reject other tracks.
+
+    Returns
+    -------
+    Bundle
+        Always returned; check ``bundle.errors`` before scoring.
+    """
+    limits = limits or Limits()
+    problems: list[Problem] = []
+    p = Path(path)
+    bundle = Bundle(track="", method="", index_base=0, problems=problems)
+    if not p.exists():
+        problems.append(Problem("NOT_FOUND", f"{p} does not exist", file=str(p)))
+        return bundle
+    src = _Source(p, limits, problems)
+    try:
+        _read_into(bundle, src, manifest, expect_track)
+    finally:
+        src.close()
+    del problems[MAX_PROBLEMS:]
+    return bundle
+
+
+def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
+               expect_track: str | None) -> None:
+    problems = bundle.problems
+    data = _read_manifest(src, problems)
+    if data is None:
+        return
+    track = data.get("track")
+    if track not in TRACKS:
+        problems.append(Problem("UNKNOWN_TRACK", f"track {track!r} is not one of "
+                                f"{', '.join(TRACKS)}", file=MANIFEST_NAME))
+        return
+    if expect_track and track != expect_track:
+        problems.append(Problem("WRONG_TRACK", f"expected track {expect_track!r}, the manifest "
+                                f"says {track!r}", file=MANIFEST_NAME))
+        return
+    base = data.get("index_base", 0)
+    if base not in (0, 1) or isinstance(base, bool):
+        problems.append(Problem("BAD_INDEX_BASE", f"index_base must be 0 or 1, got {base!r}",
+                                file=MANIFEST_NAME))
+        return
+    method = data.get("method")
+    if not isinstance(method, str) or not method.strip():
+        problems.append(Problem("NO_METHOD_NAME", "manifest has no 'method' name",
+                                severity="warning", file=MANIFEST_NAME))
+        method = "unnamed"
+    bundle.track, bundle.method, bundle.index_base = track, method.strip(), int(base)
+    bundle.meta = {k: v for k, v in data.items() if k not in {"track", "method", "index_base"}}
+    suffix = DETECTION_SUFFIX.get(track)
+    expected = {f"{s.id}{suffix}": s for s in manifest.shapes} if suffix else {}
+    for name in src.names:
+        if name != MANIFEST_NAME and name not in expected and not _is_descriptor_file(name):
+            problems.append(Problem("UNKNOWN_FILE", "not a file of this track and benchmark "
+                                    "(ignored)", severity="warning", file=name))
+    for fname, entry in expected.items():
+        if fname not in src.names:
+            problems.append(Problem("MISSING_SHAPE", f"no {suffix} file for shape {entry.id}",
+                                    shape_id=entry.id, file=fname))
+            continue
+        raw = src.read(fname)
+        if raw is None:
+            continue
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            problems.append(Problem("NOT_TEXT", f"not UTF-8/ASCII text: {exc}",
+                                    shape_id=entry.id, file=fname))
+            continue
+        lists = _parse_index_lines(text, fname, entry.id, entry.n_vertices, bundle.index_base,
+                                   problems, one_per_line=suffix == ".regions")
+        if suffix == ".pts":
+            pts, ndup = dedupe(np.asarray(lists[0], dtype=np.int64))
+            bundle.points[entry.id] = pts
+            if not len(pts):
+                problems.append(Problem("EMPTY_FILE", "no feature points (the shape scores 0)",
+                                        severity="warning", shape_id=entry.id, file=fname))
+        else:
+            regs, ndup, ndupv = dedupe_regions([np.asarray(r, dtype=np.int64) for r in lists])
+            bundle.regions[entry.id] = regs
+            if ndupv:
+                problems.append(Problem("DUPLICATE_INDEX", f"{ndupv} repeated vertex indices "
+                                        "inside regions were dropped", severity="warning",
+                                        shape_id=entry.id, file=fname))
+            if not regs:
+                problems.append(Problem("EMPTY_FILE", "no regions (the shape scores 0)",
+                                        severity="warning", shape_id=entry.id, file=fname))
+        bundle.n_duplicates[entry.id] = ndup
+        if ndup:
+            what = "points" if suffix == ".pts" else "regions"
+            problems.append(Problem("DUPLICATE_INDEX" if suffix == ".pts" else "DUPLICATE_REGION",
+                                    f"{ndup} repeated {what} dropped (first occurrence kept)",
+                                    severity="warning", shape_id=entry.id, file=fname))
+
+
+def _is_descriptor_file(name: str) -> bool:
+    return name.endswith((".desc.npy", ".desc.txt"))
+
+
+def validate(path: str | os.PathLike[str], manifest: Manifest, *,
+             limits: Limits | None = None) -> list[Problem]:
+    """Every problem of a submission (public part only: no ground truth is read)."""
+    return read_bundle(path, manifest, limits=limits).problems
+
+
+def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
+                 points: dict[str, object] | None = None,
+                 regions: dict[str, list[object]] | None = None, index_base: int = 0,
+                 extra_manifest: dict[str, Any] | None = None) -> Path:
+    """Write a canonical submission zip from Python arrays (participant helper).
+
+    Parameters
+    ----------
+    path : path-like
+        Output ``.zip``.
+    track : str
+        One of the contract's tracks.
+    method : str
+        Method name.
+    points : dict of shape id -> (k,) int array, optional
+        Point detections (0-based unless ``index_base`` is 1).
+    regions : dict of shape id -> list of int arrays, optional
+    """
+    if track not in TRACKS:
+        raise ValueError(f"unknown track {track!r}")
+    out = Path(path)
+    tmp = out.with_name(out.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        man = {"track": track, "method": method, "index_base": index_base,
+               **(extra_manifest or {})}
+        z.writestr(MANIFEST_NAME, json.dumps(man, indent=1) + "\n")
+        for sid, idx in (points or {}).items():
+            arr = np.asarray(idx, dtype=np.int64).ravel()
+            z.writestr(f"{sid}.pts", "\n".join(map(str, arr.tolist())) + ("\n" if len(arr) else ""))
+        for sid, regs in (regions or {}).items():
+            lines = [" ".join(map(str, np.asarray(r, dtype=np.int64).ravel().tolist()))
+                     for r in regs]
+            z.writestr(f"{sid}.regions", "\n".join(lines) + ("\n" if lines else ""))
+    os.replace(tmp, out)
+    return out

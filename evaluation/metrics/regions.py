@@ -1,0 +1,284 @@
+"""Region detector repeatability (protocol.md section 3, ``reg=voronoi-area``).
+
+Transformed regions are pulled back to the null through the ground truth with a masked
+fuzzy Voronoi transfer, then compared with the null regions by the area-weighted Jaccard
+(Ruzicka) index.  Everything is sparse linear algebra: with ``W`` (regions x null vertices)
+holding the memberships ``w_l(x)`` and ``X`` the null regions' indicators,
+
+    I   = W diag(a * 1_C) X^T
+    O   = I / (a_C(X_m) + sum_x a_C(x) w_l(x) - I)
+
+since ``min(w, chi) = w chi`` and ``max(w, chi) = w + chi - w chi`` for ``chi`` in {0, 1}.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from evaluation.geometry.geodesics import GeodesicSolver
+from evaluation.metrics.repeatability import EMPTY, NO_CORR, NULL_EMPTY
+from evaluation.protocol import overlap_grid
+from evaluation.types import Correspondence, IndexArray, as_index_array
+
+#: A solver, a zero-argument factory of one (built only when needed), or None.
+SolverLike = GeodesicSolver | Callable[[], GeodesicSolver] | None
+
+NAME = "region_repeatability"
+HIGHER_IS_BETTER = True
+UNIT = "fraction"
+
+
+def dedupe_regions(regions: Sequence[object], name: str = "regions"
+                   ) -> tuple[list[IndexArray], int, int]:
+    """Deduplicate vertices within each region and repeated regions (first kept).
+
+    Returns
+    -------
+    regions : list of (k_i,) int64
+        Each region's distinct vertices in order of first occurrence.
+    n_duplicate_regions : int
+    n_duplicate_vertices : int
+    """
+    out: list[IndexArray] = []
+    seen: set[bytes] = set()
+    dup_regions = dup_vertices = 0
+    for i, r in enumerate(regions):
+        arr = as_index_array(r, f"{name}[{i}]")
+        _, first = np.unique(arr, return_index=True)
+        dup_vertices += len(arr) - len(first)
+        arr = arr[np.sort(first)]
+        key = np.sort(arr).tobytes()
+        if key in seen:
+            dup_regions += 1
+            continue
+        seen.add(key)
+        out.append(arr)
+    return out, dup_regions, dup_vertices
+
+
+def indicator_matrix(regions: Sequence[IndexArray], n_vertices: int) -> sp.csr_matrix:
+    """(n_regions, n_vertices) float64 0/1 CSR indicator of vertex sets."""
+    lengths = np.array([len(r) for r in regions], dtype=np.int64)
+    cols = np.concatenate(regions) if len(regions) else np.zeros(0, np.int64)
+    rows = np.repeat(np.arange(len(regions)), lengths)
+    m = sp.csr_matrix((np.ones(len(cols)), (rows, cols)), shape=(len(regions), n_vertices))
+    m.sum_duplicates()
+    m.data[:] = 1.0
+    return m
+
+
+@dataclass(frozen=True)
+class NullRegions:
+    """The null side of region scoring for one method: its null regions X_m.
+
+    Attributes
+    ----------
+    regions : list of (k,) int64
+        Deduplicated null regions (``m`` indexes them).
+    indicator : (n_m, V) CSR float64
+        chi_m(x).
+    vertex_areas : (V,) float64
+    """
+
+    regions: list[IndexArray]
+    indicator: sp.csr_matrix
+    vertex_areas: npt.NDArray[np.float64]
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.regions)
+
+    @classmethod
+    def build(cls, regions: Sequence[IndexArray], vertex_areas: npt.NDArray[np.float64]
+              ) -> NullRegions:
+        n = len(vertex_areas)
+        regs = [as_index_array(r, f"null region {i}", upper=n) for i, r in enumerate(regions)]
+        return cls(regs, indicator_matrix(regs, n), vertex_areas)
+
+    @property
+    def covered_area_fraction(self) -> float:
+        """a(union of null regions) / a(X)."""
+        if not self.n_regions:
+            return 0.0
+        mask = np.asarray(self.indicator.sum(axis=0)).ravel() > 0
+        return float(self.vertex_areas[mask].sum() / self.vertex_areas.sum())
+
+
+def voronoi_source(solver: SolverLike, corr: Correspondence) -> IndexArray:
+    """s(x) for every null vertex: the nearest null image of a Y vertex, -1 off C.
+
+    Parameters
+    ----------
+    solver : GeodesicSolver, callable returning one, or None
+        Exact solver of the null; only built/used off the fast path (``c`` injective and
+        ``S = C``, where ``s(x) = x``).
+    corr : Correspondence
+
+    Returns
+    -------
+    (n_X,) int64
+        ``s(x)`` for ``x`` in C (``x`` itself on the fast path), ``-1`` elsewhere.
+    """
+    images = corr.y_to_x[corr.y_to_x >= 0]
+    sources = np.unique(images)
+    covered = corr.covered
+    s = np.full(corr.n_x, -1, dtype=np.int64)
+    injective = len(sources) == len(images)
+    if injective and len(sources) == int(covered.sum()) and np.all(covered[sources]):
+        s[sources] = sources  # fast path: S = C, s(x) = x
+        return s
+    if solver is None:
+        raise ValueError("a geodesic solver is needed for the Voronoi pull-back")
+    if not len(sources):
+        return s
+    if not isinstance(solver, GeodesicSolver):
+        solver = solver()
+    field = solver.multi_source(sources)
+    ok = covered & (field.label >= 0)
+    s[ok] = sources[field.label[ok]]
+    return s
+
+
+def pullback_memberships(regions: Sequence[IndexArray], corr: Correspondence,
+                         s: IndexArray) -> tuple[sp.csr_matrix, npt.NDArray[np.bool_]]:
+    """Fuzzy memberships ``w_l(x) = |P(x) & Y_l| / |P(x)|`` on C (0 off C).
+
+    Parameters
+    ----------
+    regions : list of (k,) int64
+        Regions of Y (Y vertex indices).
+    corr : Correspondence
+    s : (n_X,) int64
+        From :func:`voronoi_source`.
+
+    Returns
+    -------
+    W : (n_l, n_X) CSR float64
+    counted : (n_l,) bool
+        Whether region l has a vertex in V_c(Y) (it counts in n_c^R).
+    """
+    n_x = corr.n_x
+    lengths = np.array([len(r) for r in regions], dtype=np.int64)
+    yv = np.concatenate(regions) if len(regions) else np.zeros(0, np.int64)
+    rows = np.repeat(np.arange(len(regions)), lengths)
+    img = corr.y_to_x[yv]
+    ok = img >= 0
+    counted = np.bincount(rows[ok], minlength=len(regions)) > 0
+    # |P(v)| = number of Y vertices whose image is v
+    images = corr.y_to_x[corr.y_to_x >= 0]
+    count = np.bincount(images, minlength=n_x).astype(np.float64)
+    # A[l, v] = #{y in Y_l with c(y) = v} / |P(v)|
+    a = sp.csr_matrix((1.0 / count[img[ok]], (rows[ok], img[ok])), shape=(len(regions), n_x))
+    a.sum_duplicates()
+    # Voronoi assignment S[v, x] = 1 if s(x) = v (x in C)
+    xs = np.flatnonzero(s >= 0)
+    assign = sp.csr_matrix((np.ones(len(xs)), (s[xs], xs)), shape=(n_x, n_x))
+    return (a @ assign).tocsr(), counted
+
+
+def overlaps(w: sp.csr_matrix, null: NullRegions, covered: npt.NDArray[np.bool_]
+             ) -> tuple[sp.csr_matrix, npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Intersections and the two area terms of the Ruzicka index.
+
+    Returns
+    -------
+    inter : (n_l, n_m) CSR float64
+        ``sum_{x in C} a(x) min(w_l(x), chi_m(x))``.
+    w_area : (n_l,) float64
+        ``sum_{x in C} a(x) w_l(x)``.
+    x_area : (n_m,) float64
+        ``a(X_m & C)``.
+    """
+    a_c = null.vertex_areas * covered
+    wa = w @ sp.diags(a_c)
+    inter = (wa @ null.indicator.T).tocsr()
+    w_area = np.asarray(wa.sum(axis=1)).ravel()
+    x_area = null.indicator @ a_c
+    return inter, w_area, x_area
+
+
+def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: Correspondence,
+                         overlap_threshold: float, solver: SolverLike = None,
+                         voronoi: IndexArray | None = None, n_duplicates: int = 0
+                         ) -> dict[str, Any]:
+    """Per-shape region repeatability record (protocol.md section 3).
+
+    Parameters
+    ----------
+    null : NullRegions
+    y_regions : list of (k,) int64
+        Distinct regions of Y, each with distinct vertices.
+    corr : Correspondence
+    overlap_threshold : float
+        ``region_overlap`` (0.7); a region repeats when its best overlap is ``>=`` it.
+    solver : GeodesicSolver or factory, optional
+        Null solver for the Voronoi pull-back (not needed on the fast path).
+    voronoi : (n_X,) int64, optional
+        Precomputed :func:`voronoi_source` for this Y (it depends on Y only).
+
+    Returns
+    -------
+    dict
+        ``repeatability`` (rep_R at the threshold), ``curve`` (over overlap 0..1 step 0.05),
+        ``auc`` (mean best overlap), ``repeatability_1to1``, ``best_overlap`` per counted
+        region, the counts ``n_regions``, ``n_with_gt``, ``n_null_regions``,
+        ``n_repeatable``, ``n_matched_1to1``, ``n_duplicates`` and ``flags``.
+    """
+    regs = [as_index_array(r, f"region {i} of Y", upper=corr.n_y) for i, r in enumerate(y_regions)]
+    grid = overlap_grid()
+    nan = float("nan")
+    rec: dict[str, Any] = {"n_regions": len(regs), "n_null_regions": null.n_regions,
+                           "n_duplicates": int(n_duplicates), "flags": []}
+    s = voronoi_source(solver, corr) if voronoi is None else voronoi
+    w, counted = pullback_memberships(regs, corr, s)
+    n_c = int(counted.sum())
+    rec["n_with_gt"] = n_c
+    if not regs or (n_c > 0 and null.n_regions == 0):
+        rec.update(repeatability=0.0, curve=[0.0] * len(grid), auc=0.0, n_repeatable=0,
+                   repeatability_1to1=0.0, n_matched_1to1=0, best_overlap=[])
+        rec["flags"].append(EMPTY if not regs else NULL_EMPTY)
+        return rec
+    if n_c == 0:
+        rec.update(repeatability=nan, curve=[nan] * len(grid), auc=nan, n_repeatable=0,
+                   repeatability_1to1=nan, n_matched_1to1=0, best_overlap=[])
+        rec["flags"].append(NO_CORR)
+        return rec
+    inter, w_area, x_area = overlaps(w, null, corr.covered)
+    coo = inter.tocoo()
+    den = w_area[coo.row] + x_area[coo.col] - coo.data
+    o = np.divide(coo.data, den, out=np.zeros_like(coo.data), where=den > 0)
+    best = np.zeros(len(regs))
+    if len(o):  # best overlap per region (ties: lowest m)
+        order = np.lexsort((coo.col, -o, coo.row))
+        r_sorted = coo.row[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = r_sorted[1:] != r_sorted[:-1]
+        best[r_sorted[first]] = o[order][first]
+    b = best[counted]
+    n_rep = int(np.count_nonzero(b >= overlap_threshold))
+    rec.update(
+        repeatability=n_rep / n_c, n_repeatable=n_rep, auc=float(b.mean()),
+        curve=[float(np.count_nonzero(b >= t)) / n_c for t in grid], best_overlap=b.tolist(),
+    )
+    # 1:1: greedy by decreasing overlap over pairs with O >= threshold, ties (l, m)
+    keep = (o >= overlap_threshold) & counted[coo.row]
+    ls, ms, os_ = coo.row[keep], coo.col[keep], o[keep]
+    order = np.lexsort((ms, ls, -os_))
+    used_l: set[int] = set()
+    used_m: set[int] = set()
+    for e in order:
+        lv, mv = int(ls[e]), int(ms[e])
+        if lv not in used_l and mv not in used_m:
+            used_l.add(lv)
+            used_m.add(mv)
+    in_c = int(np.count_nonzero(np.asarray(null.indicator @ corr.covered.astype(float)) > 0))
+    den11 = min(n_c, in_c)
+    rec["n_matched_1to1"] = len(used_l)
+    rec["repeatability_1to1"] = len(used_l) / den11 if den11 > 0 else 0.0
+    return rec
