@@ -181,11 +181,11 @@ def has_contact(null: NullContext, rest: npt.NDArray[np.float64],
         return True
     g = common.edge_graph(shape)
     # cheap first pass: most new pairs are surface neighbours a few h apart
-    near = _graph_distance_within(g, pairs, CONTACT_NEAR * h)
-    return not _graph_distance_within(g, pairs[~near], CONTACT_GEODESIC * L).all()
+    near = graph_distance_within(g, pairs, CONTACT_NEAR * h)
+    return not graph_distance_within(g, pairs[~near], CONTACT_GEODESIC * L).all()
 
 
-def _graph_distance_within(g: Any, pairs: npt.NDArray[np.int64],
+def graph_distance_within(g: Any, pairs: npt.NDArray[np.int64],
                            limit: float) -> npt.NDArray[np.bool_]:
     """(P,) bool, whether the edge-graph distance of each pair is at most ``limit``."""
     from scipy.sparse.csgraph import dijkstra
