@@ -253,11 +253,11 @@ class _SentinelSolver:
             )
         except OverflowError:  # pragma: no cover - defensive, see the class docstring
             v, dd, lab = _run_untruncated_by_component(self.vertices, self.faces, sources)
-            keep = dd <= max_distance
+            keep = np.isfinite(dd) & (dd <= max_distance)
             return v[keep], dd[keep], lab[keep]
         d = np.asarray(d, dtype=np.float64)[3:]
         b = np.asarray(b, dtype=np.int64)[3:] - 1
-        keep = d <= max_distance
+        keep = np.isfinite(d) & (d <= max_distance)
         if np.any(b[keep] < 0) or np.any(b[keep] >= len(sources)):
             raise AssertionError("exact solver returned an invalid source label")
         return verts[keep], d[keep], b[keep]

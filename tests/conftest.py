@@ -1,0 +1,86 @@
+"""Shared fixtures: small analytic meshes and tiny benchmark directories."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evaluation.io.benchmark import TransformedSpec, write_benchmark
+from evaluation.types import Shape, make_correspondence
+
+TOSCA_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tosca"
+
+
+def grid_mesh(n: int = 21, spacing: float = 1.0, z: float = 0.0,
+              offset: tuple[float, float] = (0.0, 0.0)) -> Shape:
+    """A flat n x n vertex grid in the plane z, split into right triangles."""
+    xs = np.arange(n) * spacing
+    gx, gy = np.meshgrid(xs, xs, indexing="ij")
+    v = np.column_stack([gx.ravel() + offset[0], gy.ravel() + offset[1],
+                         np.full(n * n, z)])
+    idx = np.arange(n * n).reshape(n, n)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return Shape(v, f)
+
+
+def two_grids(n: int = 11) -> Shape:
+    """Two disjoint flat grids (two connected components), 100 units apart."""
+    g1 = grid_mesh(n)
+    g2 = grid_mesh(n, offset=(100.0, 0.0))
+    return Shape(np.vstack([g1.vertices, g2.vertices]),
+                 np.vstack([g1.faces, g2.faces + g1.n_vertices]))
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def grid() -> Shape:
+    return grid_mesh()
+
+
+def identity_spec(null_id: str, cls: str, k: int, shape: Shape,
+                  perm: np.ndarray | None = None) -> TransformedSpec:
+    """A transformed shape that is the null itself, optionally with permuted vertices.
+
+    ``perm``: new vertex i is old vertex ``perm[i]``.
+    """
+    n = shape.n_vertices
+    if perm is None:
+        perm = np.arange(n)
+    inv = np.argsort(perm)
+    y = Shape(shape.vertices[perm], inv[shape.faces])
+    corr = make_correspondence(perm.copy(), inv.copy())
+    return TransformedSpec(f"{null_id.split('.')[0]}.{cls}.{k}", null_id, cls, k, y, corr)
+
+
+def subset_spec(null_id: str, cls: str, k: int, shape: Shape,
+                keep: np.ndarray) -> TransformedSpec:
+    """A transformed shape keeping the null vertices ``keep`` (sorted), faces among them."""
+    keep = np.sort(keep)
+    mask = np.zeros(shape.n_vertices, bool)
+    mask[keep] = True
+    fmask = mask[shape.faces].all(axis=1)
+    new = np.full(shape.n_vertices, -1, dtype=np.int64)
+    new[keep] = np.arange(len(keep))
+    y = Shape(shape.vertices[keep], new[shape.faces[fmask]])
+    corr = make_correspondence(keep.astype(np.int64), new)
+    return TransformedSpec(f"{null_id.split('.')[0]}.{cls}.{k}", null_id, cls, k, y, corr)
+
+
+@pytest.fixture
+def make_benchmark(tmp_path: Path) -> Callable[..., Path]:
+    """Write a tiny benchmark: a null plus given transformed specs."""
+
+    def make(null: Shape, specs: list[TransformedSpec], rho: float | None = None,
+             name: str = "tiny", null_id: str = "tiny.null.0") -> Path:
+        return write_benchmark(tmp_path / name, name, {null_id: null}, specs, rho=rho)
+
+    return make
