@@ -337,3 +337,38 @@ def vertex_normals(shape: Shape) -> npt.NDArray[np.float64]:
         np.add.at(n, f[:, i], fn)
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, norm, out=np.zeros_like(n), where=norm > 0)
+
+
+def compose_maps(first_y_to_x: npt.ArrayLike, first_x_to_y: npt.ArrayLike,
+                 second_y_to_x: npt.ArrayLike, second_x_to_y: npt.ArrayLike
+                 ) -> tuple[IndexArray, IndexArray]:
+    """Compose X -> P (first) with P -> Y (second) into X -> Y (spec §2.3), keeping -1.
+
+    Parameters
+    ----------
+    first_y_to_x : (n_P,) int64
+        P vertex -> X vertex (e.g. an isometry pose: the identity).
+    first_x_to_y : (n_X,) int64
+        X vertex -> P vertex.
+    second_y_to_x : (n_Y,) int64
+        Y vertex -> P vertex.
+    second_x_to_y : (n_P,) int64
+        P vertex -> Y vertex.
+
+    Returns
+    -------
+    y_to_x : (n_Y,) int64
+        ``first_y_to_x[second_y_to_x]``, -1 where either step is -1.
+    x_to_y : (n_X,) int64
+        ``second_x_to_y[first_x_to_y]``, -1 where either step is -1.
+    """
+    a_y2x = as_index_array(first_y_to_x, "first_y_to_x", allow_minus_one=True)
+    a_x2y = as_index_array(first_x_to_y, "first_x_to_y", upper=len(a_y2x), allow_minus_one=True)
+    b_y2x = as_index_array(second_y_to_x, "second_y_to_x", upper=len(a_y2x),
+                           allow_minus_one=True)
+    b_x2y = as_index_array(second_x_to_y, "second_x_to_y", allow_minus_one=True)
+    if len(b_x2y) != len(a_y2x):
+        raise ValueError(f"second_x_to_y has {len(b_x2y)} entries, P has {len(a_y2x)} vertices")
+    y_to_x = np.where(b_y2x >= 0, a_y2x[np.maximum(b_y2x, 0)], -1).astype(np.int64)
+    x_to_y = np.where(a_x2y >= 0, b_x2y[np.maximum(a_x2y, 0)], -1).astype(np.int64)
+    return y_to_x, x_to_y

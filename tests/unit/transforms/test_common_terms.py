@@ -91,3 +91,14 @@ def test_boundary_loops_and_one_hot():
     y_face, y_bary = common.one_hot_bary(np.array([3, -1]), s.faces, 7)
     np.testing.assert_array_equal(y_face, [1, -1])
     np.testing.assert_array_equal(y_bary, [[0, 0, 1], [0, 0, 0]])
+
+
+def test_compose_maps_keeps_minus_one():
+    # X (4) -> P (3): P vertex i is X vertex [2, 0, 3][i]; X vertex 1 has no P counterpart
+    p_y2x, p_x2y = np.array([2, 0, 3]), np.array([1, -1, 0, 2])
+    # P -> Y (2): Y vertex j is P vertex [2, 0][j]; P vertex 1 was removed
+    y_y2x, y_x2y = np.array([2, 0]), np.array([1, -1, 0])
+    y_to_x, x_to_y = common.compose_maps(p_y2x, p_x2y, y_y2x, y_x2y)
+    np.testing.assert_array_equal(y_to_x, [3, 2])
+    np.testing.assert_array_equal(x_to_y, [-1, -1, 1, 0])
+    np.testing.assert_array_equal(x_to_y[y_to_x], [0, 1])
