@@ -94,18 +94,24 @@ def occupancy(shape: Shape, lo: npt.NDArray[np.float64], voxel: float,
     counts = np.bincount(lab, minlength=n_comp + 1)
     starts = np.concatenate([[0], np.cumsum(counts)])
     evaluated = len(band_idx)
-    for c in range(1, n_comp + 1):
-        members = order[starts[c]:starts[c + 1]]
-        step = max(1, len(members) // FAR_SAMPLES)
-        sample = members[::step]
-        w = fwn(sample)
-        evaluated += len(sample)
-        if (w < CLEAR[0]).all():
-            continue
-        if (w > CLEAR[1]).all():
-            flat[members] = True
-            continue
-        flat[members] = fwn(members) > 0.5
-        evaluated += len(members)
+    # one winding-number call for the samples of every far component (each call rebuilds
+    # libigl's tree), then one for the components whose samples disagree
+    members = [order[starts[c]:starts[c + 1]] for c in range(1, n_comp + 1)]
+    samples = [m[::max(1, len(m) // FAR_SAMPLES)] for m in members]
+    if samples:
+        w_all = fwn(np.concatenate(samples))
+        evaluated += len(w_all)
+        bounds = np.cumsum([0] + [len(smp) for smp in samples])
+        mixed = []
+        for c, m in enumerate(members):
+            w = w_all[bounds[c]:bounds[c + 1]]
+            if (w > CLEAR[1]).all():
+                flat[m] = True
+            elif not (w < CLEAR[0]).all():
+                mixed.append(m)
+        if mixed:
+            idx = np.concatenate(mixed)
+            flat[idx] = fwn(idx) > 0.5
+            evaluated += len(idx)
     return occ, {"grid_points": int(flat.size), "fwn_evaluations": int(evaluated),
                  "far_components": int(n_comp)}
