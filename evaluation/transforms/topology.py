@@ -37,17 +37,22 @@ EPS_OVER_L: dict[int, float] = {1: 0.014, 2: 0.016, 3: 0.018, 4: 0.020, 5: 0.022
 NORMAL_DOT = -0.3         # pairs with n_a · n_b below this face each other
 G_SEP = 0.1               # pairs joined within 0.1 L along the surface are not welded
 MIN_CANDIDATES = 0.0005   # fewer candidate vertices than 0.05 % n_X -> weld a pose
+_CHUNK = 1 << 20          # pairs per vectorised normal test
 
 
 def candidate_pairs(shape: Shape, eps: float, g_sep: float) -> npt.NDArray[np.int64]:
     """(P, 2) int64 vertex pairs to weld (steps 1–2), sorted, ``a < b``."""
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(shape.vertices).query_pairs(eps, output_type="ndarray").astype(np.int64)
+    pairs = cKDTree(shape.vertices).query_pairs(eps, output_type="ndarray")
     if len(pairs) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     n = vertex_normals(shape.vertices, shape.faces)
-    facing = np.einsum("ij,ij->i", n[pairs[:, 0]], n[pairs[:, 1]]) < NORMAL_DOT
+    facing = np.empty(len(pairs), dtype=bool)
+    for c0 in range(0, len(pairs), _CHUNK):  # chunks: dense meshes give 10^7 pairs
+        a, b = pairs[c0:c0 + _CHUNK, 0], pairs[c0:c0 + _CHUNK, 1]
+        dot = n[a, 0] * n[b, 0] + n[a, 1] * n[b, 1] + n[a, 2] * n[b, 2]
+        facing[c0:c0 + _CHUNK] = dot < NORMAL_DOT
     pairs = pairs[facing]
     if len(pairs) == 0:
         return np.zeros((0, 2), dtype=np.int64)
