@@ -57,7 +57,6 @@ class NullSource:
     source: str
     poses: tuple[Shape, ...] = ()
     pose_sources: tuple[str, ...] = ()
-    ignores_seed: bool = False
 
 
 @dataclass
@@ -94,8 +93,7 @@ def load_null(null: str | os.PathLike[str] | None = None,
         from evaluation.builtin.human import human_null, human_poses
 
         return NullSource(human_null(), name or "human", BUILTIN_SOURCE, tuple(human_poses()),
-                          tuple(f"{BUILTIN_SOURCE}:P{i}" for i in range(1, 6)),
-                          ignores_seed=True)
+                          tuple(f"{BUILTIN_SOURCE}:P{i}" for i in range(1, 6)))
     shape = load_mesh(null)
     loaded = tuple(load_mesh(p, shape_id=Path(p).stem) for p in poses)
     for p, pose in zip(poses, loaded, strict=True):
@@ -165,7 +163,6 @@ def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
     import time
 
     null_id = ctx.null_id
-    eff_seed = 0 if src.ignores_seed else seed
     for cls in classes:
         fn = registry.get(cls)
         qas: list[dict[str, Any]] = []
@@ -173,11 +170,11 @@ def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
             shape_id = f"{src.name}.{cls}.{k}"
             advance(shape_id)
             t0 = time.perf_counter()
-            ent = seed_entropy(eff_seed, cls, k, null_id, 0)
+            ent = seed_entropy(seed, cls, k, null_id, 0)
             result = fn(ctx, k, shape_rng(ent))
             qa = qa_checks.check(ctx, cls, k, result, shape_id)
             qas.append(qa)
-            shuffle_ent = seed_entropy(eff_seed, cls, k, null_id, 1)
+            shuffle_ent = seed_entropy(seed, cls, k, null_id, 1)
             if vertex_order == "shuffled":
                 result = shuffle(result, shape_rng(shuffle_ent))
                 qa_checks.check(ctx, cls, k, result, shape_id)  # the shuffle keeps every check
@@ -219,7 +216,8 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
     classes : sequence of str, optional
         Class ids (default: the 11 SHREC'11 classes).
     seed : int
-        Benchmark seed (ignored by the built-in null and its poses).
+        Benchmark seed of the random classes (the built-in null and its poses P1..P5 do
+        not depend on it).
     vertex_order : {"shuffled", "preserved"}
     rho : float, optional
         Default ``0.035 * sqrt(area)`` of the null.
@@ -254,7 +252,7 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
 
         write_preview(ctx.shape, root / PREVIEW_DIR / f"{null_id}.png", PREVIEW_SIZE)
     extra = {"generator_version": GENERATOR_VERSION,
-             "seed": 0 if src.ignores_seed else int(seed), "vertex_order": vertex_order}
+             "seed": int(seed), "vertex_order": vertex_order}
     total = len(classes) * len(strengths)
     with _progress(progress, total) as advance:
         shapes = _make_shapes(src, ctx, classes, strengths, seed, vertex_order, root, previews,

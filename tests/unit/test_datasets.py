@@ -218,12 +218,21 @@ def test_tosca_isometry_recipe_a_equals_the_pose(tmp_path):
 
 
 @pytest.mark.slow
-def test_builtin_null_ignores_the_seed(tmp_path):
-    a = tmp_path / "a"
-    datasets.build(a, classes=("scaling",), seed=0, previews=False)
-    b = tmp_path / "b"
-    datasets.build(b, classes=("scaling",), seed=5, previews=False)
-    m = json.loads((b / "benchmark.json").read_text())
-    assert m["seed"] == 0 and m["nulls"][0]["source"] == "builtin:human-v1"
+def test_builtin_null_and_poses_do_not_depend_on_the_seed(tmp_path):
+    dirs = {}
+    for seed in (0, 5):
+        dirs[seed] = tmp_path / f"s{seed}"
+        datasets.build(dirs[seed], classes=("isometry", "noise"), seed=seed, previews=False)
+    m = json.loads((dirs[5] / "benchmark.json").read_text())
+    assert m["seed"] == 5 and m["nulls"][0]["source"] == "builtin:human-v1"
     assert m["shapes"][0]["id"] == "human.null.0"
-    assert tree_digest(a) == tree_digest(b)
+    d0, d5 = tree_digest(dirs[0]), tree_digest(dirs[5])
+    assert d0["shapes/human.null.0.off"] == d5["shapes/human.null.0.off"]
+    assert d0["shapes/human.noise.1.off"] != d5["shapes/human.noise.1.off"]
+    a, b = BenchmarkDir(dirs[0]), BenchmarkDir(dirs[5])
+    for k in (1, 4):  # P1..P5 are the same poses; only the shuffle differs
+        sid = f"human.isometry.{k}"
+        ya, yb = a.load_shape(sid), b.load_shape(sid)
+        ga, gb = a.load_ground_truth(sid), b.load_ground_truth(sid)
+        np.testing.assert_array_equal(ya.vertices[ga.x_to_y], yb.vertices[gb.x_to_y])
+        assert not np.array_equal(ga.y_to_x, gb.y_to_x)
