@@ -85,7 +85,8 @@ def _class_curves(per_shape: list[dict[str, Any]], key: str = "curve") -> dict[s
 
 def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
              progress: Progress | None = None,
-             solvers: dict[str, GeodesicSolver] | None = None) -> dict[str, Any]:
+             solvers: dict[str, GeodesicSolver] | None = None,
+             n_jobs: int = 1) -> dict[str, Any]:
     """Score a validated bundle.
 
     Parameters
@@ -98,6 +99,8 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
         See :data:`Progress`.
     solvers : dict, optional
         Cache of exact solvers by null id, reused across calls (worker cache).
+    n_jobs : int
+        Processes for the null-side geodesic balls (results do not depend on it).
 
     Returns
     -------
@@ -111,7 +114,7 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
         raise BenchmarkError(f"{benchmark.root}: no groundtruth/ (this is a public bundle)")
     track = bundle.track
     if track == "point-detection":
-        per_shape, nulls = _score_points(benchmark, bundle, progress, solvers)
+        per_shape, nulls = _score_points(benchmark, bundle, progress, solvers, n_jobs)
     elif track == "region-detection":
         per_shape, nulls = _score_regions(benchmark, bundle, progress, solvers)
     else:
@@ -162,7 +165,7 @@ def _solver(benchmark: BenchmarkDir, null_id: str,
 
 
 def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | None,
-                  solvers: dict[str, GeodesicSolver] | None,
+                  solvers: dict[str, GeodesicSolver] | None, n_jobs: int = 1,
                   ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     man = benchmark.manifest
     per_shape: list[dict[str, Any]] = []
@@ -177,6 +180,7 @@ def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | 
         null = prepare_null_points(
             solver, feats, man.rho,
             progress=(lambda d, t: progress("balls", done=d, total=t)) if progress else None,
+            n_jobs=n_jobs,
         )
         nulls.append({"shape": null_id, "n_null_features": null.n_features,
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),

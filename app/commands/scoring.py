@@ -23,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--table", choices=["terminal", "markdown", "csv", "latex", "none"],
                    default="terminal", help="how to print the table (default: terminal)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+                   help="processes for the null-side geodesics (default: all cores)")
     p.set_defaults(func=cmd_evaluate)
 
     v = sub.add_parser("validate", help="check a submission against a benchmark's public part",
@@ -134,7 +136,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         with _ProgressBar(not args.quiet) as bar:
-            result = evaluate(bench, bundle, progress=bar)
+            result = evaluate(bench, bundle, progress=bar, n_jobs=max(1, args.jobs))
     except (BenchmarkError, NotImplementedError) as exc:
         print(f"featbench: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -23,6 +23,7 @@ values of the untruncated run (tested).
 
 from __future__ import annotations
 
+import multiprocessing as mp
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -424,7 +425,15 @@ class GeodesicSolver:
             colour[j] = int(np.argmin(taken))
         return [np.flatnonzero(colour == c) for c in range(int(colour.max()) + 1)] if m else []
 
-    def balls(self, sources: object, radius: float, *, progress: object = None) -> GeodesicBalls:
+    def _ball_group(self, src: IndexArray, group: IndexArray, radius: float,
+                    ) -> tuple[IndexArray, IndexArray, npt.NDArray[np.float64]]:
+        """(source index, vertex, distance) of the disjoint balls of one colour group."""
+        f = self.multi_source(src[group], max_distance=radius)
+        reached = np.flatnonzero(np.isfinite(f.distance))
+        return group[f.label[reached]], reached, f.distance[reached]
+
+    def balls(self, sources: object, radius: float, *, progress: object = None,
+              n_jobs: int = 1) -> GeodesicBalls:
         """Closed geodesic balls ``B_radius(x_j)`` of every source, exactly.
 
         Parameters
@@ -435,6 +444,9 @@ class GeodesicSolver:
             Ball radius (mesh units), finite and >= 0.
         progress : callable, optional
             Called as ``progress(done, total)`` after each solver run.
+        n_jobs : int
+            Worker processes (fork) for the solver runs; 1 runs in-process.  Results are
+            identical for any value.
 
         Returns
         -------
@@ -445,23 +457,21 @@ class GeodesicSolver:
             raise ValueError("sources must be distinct vertices")
         if not (np.isfinite(radius) and radius >= 0):
             raise ValueError(f"radius must be finite and >= 0, got {radius}")
-        rows: list[IndexArray] = []
-        cols: list[IndexArray] = []
-        vals: list[npt.NDArray[np.float64]] = []
         groups = self._colour_groups(src, radius)
-        for i, group in enumerate(groups):
-            f = self.multi_source(src[group], max_distance=radius)
-            reached = np.flatnonzero(np.isfinite(f.distance))
-            rows.append(group[f.label[reached]])
-            cols.append(reached)
-            vals.append(f.distance[reached])
-            if callable(progress):
-                progress(i + 1, len(groups))
+        parts: list[tuple[IndexArray, IndexArray, npt.NDArray[np.float64]]] = []
+        if (n_jobs > 1 and len(groups) > 1 and "fork" in mp.get_all_start_methods()
+                and not mp.current_process().daemon):  # daemons (Celery prefork) cannot fork
+            parts = _balls_in_processes(self, src, groups, radius, n_jobs, progress)
+        else:
+            for i, group in enumerate(groups):
+                parts.append(self._ball_group(src, group, radius))
+                if callable(progress):
+                    progress(i + 1, len(groups))
         m = len(src)
-        if rows:
-            r = np.concatenate(rows)
-            c = np.concatenate(cols)
-            v = np.concatenate(vals)
+        if parts:
+            r = np.concatenate([p[0] for p in parts])
+            c = np.concatenate([p[1] for p in parts])
+            v = np.concatenate([p[2] for p in parts])
             order = np.lexsort((c, r))
             r, c, v = r[order], c[order], v[order]
         else:
@@ -475,6 +485,39 @@ class GeodesicSolver:
     def distances_from(self, source: int) -> npt.NDArray[np.float64]:
         """(V,) float64 exact distances from one vertex to every vertex (``inf`` elsewhere)."""
         return self.multi_source(np.array([source])).distance
+
+
+_FORKED: dict[str, object] = {}
+
+
+def _forked_group(i: int) -> tuple[int, tuple[IndexArray, IndexArray, npt.NDArray[np.float64]]]:
+    solver = _FORKED["solver"]
+    assert isinstance(solver, GeodesicSolver)
+    groups = _FORKED["groups"]
+    return i, solver._ball_group(_FORKED["src"], groups[i], _FORKED["radius"])  # type: ignore
+
+
+def _balls_in_processes(solver: GeodesicSolver, src: IndexArray, groups: list[IndexArray],
+                        radius: float, n_jobs: int, progress: object,
+                        ) -> list[tuple[IndexArray, IndexArray, npt.NDArray[np.float64]]]:
+    """Run the colour groups in forked worker processes (they inherit the solver)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    _FORKED.update(solver=solver, src=src, groups=groups, radius=radius)
+    try:
+        ctx = mp.get_context("fork")
+        out: list[tuple[IndexArray, IndexArray, npt.NDArray[np.float64]] | None] = [None] * len(
+            groups)
+        # largest groups first, so that the workers finish together
+        order = sorted(range(len(groups)), key=lambda i: -len(groups[i]))
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
+            for done, (i, part) in enumerate(pool.map(_forked_group, order, chunksize=1), 1):
+                out[i] = part
+                if callable(progress):
+                    progress(done, len(groups))
+        return [p for p in out if p is not None]
+    finally:
+        _FORKED.clear()
 
 
 def edge_lengths(shape: Shape) -> npt.NDArray[np.float64]:

@@ -82,7 +82,7 @@ class NullPoints:
 
 
 def prepare_null_points(solver: GeodesicSolver, features: object, rho: float,
-                        progress: Any = None) -> NullPoints:
+                        progress: Any = None, n_jobs: int = 1) -> NullPoints:
     """Compute the null side for a method's null features.
 
     Parameters
@@ -95,9 +95,11 @@ def prepare_null_points(solver: GeodesicSolver, features: object, rho: float,
         Ball radius (null units).
     progress : callable, optional
         ``progress(done, total)`` while the balls are computed.
+    n_jobs : int
+        Processes for the ball computation (identical results for any value).
     """
     feats = as_index_array(features, "null features", upper=solver.shape.n_vertices)
-    balls = solver.balls(feats, rho, progress=progress)
+    balls = solver.balls(feats, rho, progress=progress, n_jobs=n_jobs)
     return NullPoints(feats, float(rho), balls, balls.field(), solver.shape.vertex_areas)
 
 

@@ -197,3 +197,15 @@ def test_duplicate_and_degenerate_faces_are_ignored() -> None:
 def test_sources_must_be_distinct() -> None:
     with pytest.raises(ValueError, match="distinct"):
         GeodesicSolver(grid_mesh(4)).multi_source(np.array([1, 1]))
+
+
+def test_balls_in_worker_processes_are_identical(brute: tuple[Shape, np.ndarray]) -> None:
+    s, _ = brute
+    src = np.random.default_rng(4).choice(s.n_vertices, 60, replace=False)
+    solver = GeodesicSolver(s)
+    a = solver.balls(src, 6.0)
+    b = solver.balls(src, 6.0, n_jobs=2)
+    assert len(solver._colour_groups(src, 6.0)) > 1  # the parallel path really ran
+    np.testing.assert_array_equal(a.indptr, b.indptr)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.distances, b.distances)

@@ -1,0 +1,80 @@
+"""``featbench demo``: build the default benchmark and score an example submission.
+
+Until the web service lands this is the README's first command: it shows the whole offline
+loop (dataset build -> submission -> validate -> evaluate) on the built-in benchmark.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("demo", help="build the default benchmark and score a demo submission",
+                       description="Build the built-in benchmark (once) under "
+                       "$FEATBENCH_HOME/benchmarks/default, write a submission of N random "
+                       "points per shape, validate it and score it.")
+    p.add_argument("--home", default=os.environ.get("FEATBENCH_HOME", "var"),
+                   help="featbench home directory (default: $FEATBENCH_HOME or ./var)")
+    p.add_argument("--features", type=int, default=400, help="random points per shape")
+    p.add_argument("--track", choices=["point-detection", "region-detection"],
+                   default="point-detection")
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from app.commands.scoring import cmd_evaluate
+    from evaluation.io.benchmark import BenchmarkDir
+    from evaluation.io.formats import write_bundle
+
+    home = Path(args.home)
+    bdir = home / "benchmarks" / "default"
+    if not (bdir / "benchmark.json").exists():
+        from evaluation.datasets import build
+
+        print(f"building the built-in benchmark into {bdir} (once) ...", file=sys.stderr)
+        build(bdir, progress=sys.stderr.isatty())
+    bench = BenchmarkDir(bdir)
+    rng = np.random.default_rng(0)
+    out = home / "demo"
+    out.mkdir(parents=True, exist_ok=True)
+    n = args.features
+    if args.track == "point-detection":
+        pts = {s.id: rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
+               for s in bench.manifest.shapes}
+        sub = write_bundle(out / f"random-{n}.zip", "point-detection", f"random-{n}",
+                           points=pts)
+    else:
+        regs = {}
+        for s in bench.manifest.shapes:
+            shape = bench.load_shape(s.id)
+            centres = rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
+            regs[s.id] = [_ring_region(shape, int(c)) for c in centres]
+        sub = write_bundle(out / f"random-regions-{n}.zip", "region-detection",
+                           f"random-regions-{n}", regions=regs)
+    print(f"demo submission: {sub}", file=sys.stderr)
+    ns = argparse.Namespace(benchmark=str(bdir), submission=str(sub),
+                            out=str(out / (sub.stem + ".result.json")), table="terminal",
+                            quiet=False, jobs=len(os.sched_getaffinity(0)))
+    rc = cmd_evaluate(ns)
+    print(f"\nnext: featbench validate --benchmark {bdir} YOUR.zip\n"
+          f"      featbench evaluate --benchmark {bdir} YOUR.zip --out result.json",
+          file=sys.stderr)
+    return rc
+
+
+def _ring_region(shape: object, centre: int) -> list[int]:
+    """The centre vertex and its 2-ring, a small region for the region-track demo."""
+    import numpy as np
+
+    faces = shape.faces  # type: ignore[attr-defined]
+    region = {centre}
+    for _ in range(2):
+        mask = np.isin(faces, list(region)).any(axis=1)
+        region |= set(np.unique(faces[mask]).tolist())
+    return sorted(region)
