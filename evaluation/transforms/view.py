@@ -13,7 +13,7 @@
   built-in null into 300–800 edge-connected pieces, and ``largest_comp`` then dropped whole
   limbs, up to 11 % of A.  ``submesh`` restores a face whose three corners are all seen.)
 * **Retry (ours).** Strength k targets the kept area of the §3.11 table; a camera draw whose
-  kept area is more than 0.06 off is redrawn (at most 6 draws, then the closest draw).  This
+  kept area is more than 0.07 off is redrawn (at most 6 draws, then the closest draw).  This
   keeps each strength's severity comparable across nulls and seeds, and the kept area
   decreasing in k; the table's QA band is ±0.10.
 
@@ -43,7 +43,7 @@ HALF_WIDTH_OVER_DIAG = 0.6  # image half-width at c / bbox_diag
 RES_FACTOR = 2.4            # R = ceil(2.4 bbox_diag / h) ...
 RES_RANGE = (1024, 4096)    # ... clamped
 GRAZING_DEG = 80.0          # keep hits with |n_f . v| >= cos 80°
-RETRY_TOLERANCE = 0.06      # redraw the cameras when |kept − table| exceeds this
+RETRY_TOLERANCE = 0.07      # redraw the cameras when |kept − table| exceeds this
 MAX_DRAWS = 6               # camera draws per strength
 _RAY_CHUNK = 1 << 20        # rays per embree call (bounds the memory of one call)
 _CASTERS: weakref.WeakKeyDictionary[Shape, Any] = weakref.WeakKeyDictionary()
