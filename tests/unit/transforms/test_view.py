@@ -56,11 +56,12 @@ def test_builtin_subset_invariants(human: NullContext, human_views) -> None:
 
 
 def test_deterministic(human: NullContext, human_views) -> None:
-    r = view.transform(human, 3, shape_rng(seed_entropy(0, "view", 3, human.null_id, 0)))
-    np.testing.assert_array_equal(r.y_to_x, human_views[3].y_to_x)
-    np.testing.assert_array_equal(r.shape.faces, human_views[3].shape.faces)
-    other = view.transform(human, 3, shape_rng(seed_entropy(1, "view", 3, human.null_id, 0)))
-    assert other.params["phase_deg"] != human_views[3].params["phase_deg"]
+    # one camera keeps this cheap; the other strengths share the code path
+    r = view.transform(human, 5, shape_rng(seed_entropy(0, "view", 5, human.null_id, 0)))
+    np.testing.assert_array_equal(r.y_to_x, human_views[5].y_to_x)
+    np.testing.assert_array_equal(r.shape.faces, human_views[5].shape.faces)
+    other = view.transform(human, 5, shape_rng(seed_entropy(1, "view", 5, human.null_id, 0)))
+    assert other.params["phase_deg"] != human_views[5].params["phase_deg"]
 
 
 def test_resolution_clamp(human: NullContext) -> None:
