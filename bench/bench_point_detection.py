@@ -51,6 +51,8 @@ def main() -> int:
     ap.add_argument("--features", type=int, default=500)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--classes", default=None, help="comma-separated classes (default: 11)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="processes for the null-side balls (featbench evaluate uses all cores)")
     args = ap.parse_args()
 
     from evaluation.evaluate import evaluate
@@ -85,14 +87,14 @@ def main() -> int:
 
         marks: dict[str, float] = {}
 
-        def progress(event: str, **info: object) -> None:
+        def progress(event: str, marks: dict[str, float] = marks, **info: object) -> None:
             if event == "null":
                 marks.setdefault("null_start", time.perf_counter())
             elif event == "shape":
                 marks.setdefault("first_shape", time.perf_counter())
 
         t3 = time.perf_counter()
-        result = evaluate(bench, bundle, progress=progress)
+        result = evaluate(bench, bundle, progress=progress, n_jobs=args.jobs)
         t4 = time.perf_counter()
         scoring.append(t4 - t3)
         balls_t.append(marks.get("first_shape", t4) - marks.get("null_start", t3))
@@ -101,7 +103,8 @@ def main() -> int:
     n_shapes = len(result["per_shape"])
     print(f"benchmark: {bdir.name} ({len(man.shapes)} shapes, {n_shapes} transformed), "
           f"rho={man.rho:.4f}, {args.features} random features per shape")
-    print(f"machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores")
+    print(f"machine: {sys.platform}, {len(__import__('os').sched_getaffinity(0))} cores, "
+          f"--jobs {args.jobs}")
     print(f"unavoidable (median of {args.repeat}): {med(unavoidable):.2f} s "
           f"= load {len(man.shapes)} meshes {med(load_t):.2f} s + one exact field "
           f"{med(field_t):.2f} s")

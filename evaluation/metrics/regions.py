@@ -29,6 +29,9 @@ from evaluation.types import Correspondence, IndexArray, as_index_array
 #: A solver, a zero-argument factory of one (built only when needed), or None.
 SolverLike = GeodesicSolver | Callable[[], GeodesicSolver] | None
 
+#: Relative gap below which an overlap is exactly 1 (summation-order rounding, ~1e-16).
+OVERLAP_SNAP = 1e-12
+
 NAME = "region_repeatability"
 HIGHER_IS_BETTER = True
 UNIT = "fraction"
@@ -253,6 +256,9 @@ def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: C
     coo = inter.tocoo()
     den = w_area[coo.row] + x_area[coo.col] - coo.data
     o = np.divide(coo.data, den, out=np.zeros_like(coo.data), where=den > 0)
+    # I and the two area sums are accumulated in different orders, so an exact overlap of 1
+    # (w_l equal to chi_m on C) can come out a few ulps short; snap those to 1.
+    o[(den > 0) & (den - coo.data <= OVERLAP_SNAP * den)] = 1.0
     best = np.zeros(len(regs))
     if len(o):  # best overlap per region (ties: lowest m)
         order = np.lexsort((coo.col, -o, coo.row))
