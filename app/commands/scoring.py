@@ -137,8 +137,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         with _ProgressBar(not args.quiet) as bar:
             result = evaluate(bench, bundle, progress=bar, n_jobs=max(1, args.jobs))
-    except (BenchmarkError, NotImplementedError) as exc:
-        print(f"featbench: {exc}", file=sys.stderr)
+    except (BenchmarkError, NotImplementedError, ValueError) as exc:
+        # organiser-side problems (broken or non-manifold null mesh, missing ground truth)
+        print(f"featbench: cannot score against {args.benchmark}: {exc}", file=sys.stderr)
         return EXIT_ERROR
     elapsed = time.perf_counter() - t0
     if args.out:

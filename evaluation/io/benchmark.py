@@ -152,7 +152,13 @@ class BenchmarkDir:
 
     def load_shape(self, shape_id: str) -> Shape:
         entry = self.manifest.shape(shape_id)
-        shape = load_mesh(self.shape_path(shape_id), shape_id=shape_id)
+        path = self.shape_path(shape_id)
+        if not path.is_file():
+            raise BenchmarkError(f"{path}: missing mesh of shape {shape_id}")
+        try:
+            shape = load_mesh(path, shape_id=shape_id)
+        except ValueError as exc:
+            raise BenchmarkError(str(exc)) from exc
         if shape.n_vertices != entry.n_vertices:
             raise BenchmarkError(
                 f"{self.shape_path(shape_id)}: {shape.n_vertices} vertices, manifest says "

@@ -136,3 +136,12 @@ def test_benchmark_with_another_protocol_is_refused(bench: Path, tmp_path: Path)
     sub = write_bundle(tmp_path / "s.zip", "point-detection", "x",
                        points={s.id: [0] for s in b.manifest.shapes})
     assert run("evaluate", "--benchmark", bench, sub) == 1
+
+
+def test_broken_null_mesh_is_an_organiser_error(bench: Path, tmp_path: Path, capsys) -> None:
+    b = BenchmarkDir(bench)
+    sub = write_bundle(tmp_path / "s.zip", "point-detection", "x",
+                       points={s.id: [0] for s in b.manifest.shapes})
+    (bench / "shapes" / "tiny.null.0.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n")
+    assert run("evaluate", "--benchmark", bench, sub) == 1
+    assert "tiny.null.0.off" in capsys.readouterr().err
