@@ -1,7 +1,9 @@
 """Rasterize (transforms.md §3.12): voxelise, close, re-mesh; resampled ground truth.
 
 1. Grid points every v over the bounding box grown by 3 v (v = voxel, table below).
-2. occ = libigl ``fast_winding_number`` > 0.5 (:mod:`.voxelize`).
+2. occ = libigl ``fast_winding_number`` > 0.5 (:mod:`.voxelize`), on a copy of X whose
+   faces are wound consistently outward (ours: the winding number and the normal tests
+   assume it; michael0's head has 1,594 faces wound against their neighbours).
 3. One 6-connected ``ndimage.binary_closing`` fuses near-contacts.
 4. scikit-image ``marching_cubes(closed, 0.5)``, oriented outward, then ``largest_comp``.
 5. If n_Y > n_X, fast-simplification decimates to about n_X vertices (2 n_X − 4 faces); the
@@ -31,7 +33,7 @@ from scipy import ndimage
 from evaluation.geometry.topology import unique_edges
 from evaluation.transforms.base import NullContext, TransformResult
 from evaluation.transforms.common import largest_comp
-from evaluation.transforms.voxelize import occupancy
+from evaluation.transforms.voxelize import consistent_winding, occupancy
 from evaluation.types import Shape
 
 #: strength -> voxel / L.
@@ -125,12 +127,16 @@ def decimate(verts: np.ndarray, faces: np.ndarray, bridge: np.ndarray,
 
 
 def resampled_maps(x: Shape, y: Shape, bridge: npt.NDArray[np.bool_], voxel: float,
-                   x_outward: bool) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray],
-                                             dict[str, Any]]:
-    """y_to_x, x_to_y, extras and counts of the resampled ground truth (module docstring)."""
+                   x_faces_outward: npt.NDArray[np.int64]
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, Any]]:
+    """y_to_x, x_to_y, extras and counts of the resampled ground truth (module docstring).
+
+    ``x_faces_outward`` are X's faces consistently wound outward (same face order); they
+    give X's normals, while closest points and barycentric weights use X's own faces.
+    """
     max_d = MAX_DIST * voxel
-    sgn = 1.0 if x_outward else -1.0
-    nxf, nxv = sgn * face_normals(x.vertices, x.faces), sgn * vertex_normals(x.vertices, x.faces)
+    nxf = face_normals(x.vertices, x_faces_outward)
+    nxv = vertex_normals(x.vertices, x_faces_outward)
     nyf, nyv = face_normals(y.vertices, y.faces), vertex_normals(y.vertices, y.faces)
     # Y -> X
     dy, fy, by = closest_points(y.vertices, x.vertices, x.faces)
@@ -178,7 +184,9 @@ def transform(null: NullContext, strength: int, rng: np.random.Generator) -> Tra
     bmin, bmax = x.vertices.min(axis=0), x.vertices.max(axis=0)
     lo = bmin - PAD * voxel
     dims = tuple(int(d) for d in np.ceil((bmax - bmin) / voxel).astype(np.int64) + 2 * PAD + 1)
-    occ, occ_counts = occupancy(x, lo, voxel, dims)  # type: ignore[arg-type]
+    x_faces, n_rewound = consistent_winding(x)
+    occ, occ_counts = occupancy(Shape(x.vertices, x_faces), lo, voxel,
+                                dims)  # type: ignore[arg-type]
     closed = ndimage.binary_closing(occ, structure=ndimage.generate_binary_structure(3, 1))
     verts, faces, bridge = marching_cubes_mesh(closed, occ, lo, voxel)
     y0, kept = largest_comp(Shape(verts, faces))
@@ -193,8 +201,7 @@ def transform(null: NullContext, strength: int, rng: np.random.Generator) -> Tra
             y = Shape(y.vertices, y.faces[:, ::-1].copy())
     else:
         y = y0
-    x_outward = _signed_volume(x.vertices, x.faces) >= 0
-    y_to_x, x_to_y, extras, counts = resampled_maps(x, y, bridge, voxel, x_outward)
+    y_to_x, x_to_y, extras, counts = resampled_maps(x, y, bridge, voxel, x_faces)
     euler = y.n_vertices - len(unique_edges(y.faces)) + y.n_faces
     params = {"voxel": float(voxel), "voxel_over_L": VOXEL_OVER_L[k], "pad_voxels": PAD,
               "grid": list(dims), "max_distance": float(MAX_DIST * voxel),
@@ -203,5 +210,6 @@ def transform(null: NullContext, strength: int, rng: np.random.Generator) -> Tra
           "y_minus_one_fraction": float((y_to_x < 0).mean()),
           "x_minus_one_fraction": float((x_to_y < 0).mean()),
           "euler_characteristic": int(euler), "genus": int((2 - euler) // 2),
-          "area_ratio": float(y.area / null.area), **counts, **occ_counts}
+          "area_ratio": float(y.area / null.area), "x_faces_rewound": n_rewound,
+          **counts, **occ_counts}
     return TransformResult(y, y_to_x, x_to_y, params, extras, qa)

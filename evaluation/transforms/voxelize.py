@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse as sp
 from scipy import ndimage
 
 from evaluation.types import Shape
@@ -115,3 +116,60 @@ def occupancy(shape: Shape, lo: npt.NDArray[np.float64], voxel: float,
             evaluated += len(idx)
     return occ, {"grid_points": int(flat.size), "fwn_evaluations": int(evaluated),
                  "far_components": int(n_comp)}
+
+
+def consistent_winding(shape: Shape) -> tuple[npt.NDArray[np.int64], int]:
+    """Faces of ``shape`` re-wound consistently, each component facing outward.
+
+    The winding number and the normal tests of rasterize assume a consistently oriented
+    mesh; TOSCA michael0 has 1,594 head faces wound against their neighbours, which made
+    its occupancy noisy (genus 88 before the closing at k = 1, 17 after this repair).
+    Orientation is propagated breadth-first over manifold edges from the lowest face of
+    each component, then a component with negative enclosed volume is flipped.  Face
+    indices and vertex sets are unchanged, only the order within a face.
+
+    Returns
+    -------
+    faces : (F, 3) int64
+    n_flipped : int
+        Faces whose order was reversed.
+    """
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+    f = shape.faces
+    n_f = len(f)
+    if n_f == 0:
+        return f.copy(), 0
+    de = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    fid = np.tile(np.arange(n_f, dtype=np.int64), 3)
+    key = np.sort(de, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, de, fid = key[order], de[order], fid[order]
+    same_key = (key[1:] == key[:-1]).all(axis=1)
+    # manifold edges only: exactly two incident faces
+    start = np.r_[True, ~same_key]
+    group = np.cumsum(start) - 1
+    size = np.bincount(group)
+    two = np.flatnonzero(same_key & (size[group[:-1]] == 2))
+    a, b = fid[two], fid[two + 1]
+    inconsistent = (de[two] == de[two + 1]).all(axis=1)
+    g = sp.coo_matrix((inconsistent.astype(np.int8) + 1, (a, b)), shape=(n_f, n_f)).tocsr()
+    g = (g + g.T).tocsr()
+    n_comp, label = connected_components(g, directed=False)
+    flip = np.zeros(n_f, dtype=bool)
+    for c in range(n_comp):
+        root = int(np.argmax(label == c))
+        nodes, pred = breadth_first_order(g, root, directed=False, return_predecessors=True)
+        child = nodes[1:]
+        inc = (np.asarray(g[pred[child], child]).ravel() == 2).tolist()
+        fl = flip.tolist()
+        for node, p, i in zip(child.tolist(), pred[child].tolist(), inc, strict=True):
+            fl[node] = fl[p] ^ i  # parents come first in BFS order
+        flip = np.asarray(fl, dtype=bool)
+    out = np.where(flip[:, None], f[:, ::-1], f)
+    v = shape.vertices
+    vol = np.einsum("ij,ij->i", v[out[:, 0]], np.cross(v[out[:, 1]], v[out[:, 2]]))
+    comp_vol = np.bincount(label, weights=vol, minlength=n_comp)
+    neg = comp_vol[label] < 0
+    out = np.where(neg[:, None], out[:, ::-1], out)
+    return np.ascontiguousarray(out, dtype=np.int64), int((flip ^ neg).sum())

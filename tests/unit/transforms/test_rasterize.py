@@ -10,7 +10,7 @@ from evaluation.builtin import human_null
 from evaluation.geometry.topology import unique_edges
 from evaluation.transforms import rasterize as ras
 from evaluation.transforms.base import NullContext
-from evaluation.transforms.voxelize import occupancy
+from evaluation.transforms.voxelize import consistent_winding, occupancy
 from evaluation.types import Shape
 
 
@@ -123,6 +123,33 @@ def test_narrow_band_occupancy_equals_full_evaluation(star) -> None:
     full = igl.fast_winding_number(star.vertices, star.faces, lo + ijk * voxel) > 0.5
     np.testing.assert_array_equal(occ.reshape(-1), full)
     assert counts["fwn_evaluations"] < 0.5 * counts["grid_points"]
+
+
+def test_consistent_winding_repairs_flipped_patches() -> None:
+    s = _sphere(3)
+    rng = np.random.default_rng(2)
+    flipped = rng.choice(s.n_faces, 37, replace=False)
+    bad = s.faces.copy()
+    bad[flipped] = bad[flipped, ::-1]
+    faces, n = consistent_winding(Shape(s.vertices, bad))
+    np.testing.assert_array_equal(faces, s.faces)  # icosphere faces are outward already
+    assert n == 37
+    inverted, n_inv = consistent_winding(Shape(s.vertices, s.faces[:, ::-1].copy()))
+    np.testing.assert_array_equal(inverted, s.faces)
+    assert n_inv == s.n_faces
+
+
+def test_rasterize_ignores_inconsistent_winding() -> None:
+    s = _sphere(4)
+    bad = s.faces.copy()
+    bad[::7] = bad[::7, ::-1]
+    good_r = ras.transform(NullContext(s, "s.null.0"), 4, np.random.default_rng(0))
+    bad_r = ras.transform(NullContext(Shape(s.vertices, bad), "s.null.0"), 4,
+                          np.random.default_rng(0))
+    assert bad_r.qa["x_faces_rewound"] == len(bad[::7])
+    assert good_r.shape.vertices.tobytes() == bad_r.shape.vertices.tobytes()
+    np.testing.assert_array_equal(good_r.x_to_y, bad_r.x_to_y)
+    np.testing.assert_array_equal(good_r.y_to_x, bad_r.y_to_x)
 
 
 def test_invalid_strength() -> None:
