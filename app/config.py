@@ -1,0 +1,100 @@
+"""Settings: the one reader of the ``FEATBENCH_*`` environment (conventions §3.8).
+
+Every URL has a serverless default under ``FEATBENCH_HOME`` (the embedded mode of
+platform.md L8/S1): SQLite for the database, kombu's SQLAlchemy transport on SQLite for the
+broker and a local directory for storage.  Production sets the three URLs (Postgres, Redis,
+a shared directory or S3).  Nothing connects here: callers build engines and Celery apps from
+an injected :class:`Settings`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+MiB = 2**20
+GiB = 2**30
+
+
+class Settings(BaseSettings):
+    """Service configuration; environment ``FEATBENCH_<NAME>`` (or a ``.env`` file)."""
+
+    model_config = SettingsConfigDict(env_prefix="FEATBENCH_", env_file=".env",
+                                      extra="ignore")
+
+    home: Path = Path("./var")
+    database_url: str = ""  # default: sqlite under HOME
+    broker_url: str = ""  # default: kombu SQLAlchemy transport on sqlite under HOME
+    storage_url: str = ""  # default: HOME/storage
+    #: An HTTP endpoint for S3-compatible storage (only with ``s3://`` URLs).
+    storage_endpoint: str = ""
+
+    # Lifecycle (platform.md L3-L7).
+    heartbeat_s: float = Field(30.0, gt=0)
+    max_attempts: int = Field(3, ge=1)
+    task_time_limit: int = Field(3600, gt=0)  # hard limit, seconds; soft = 0.9 x
+    visibility_timeout: int = 0  # Redis; default 2 x the hard limit (must be >= 1.5 x)
+    task_expires_s: int = Field(6 * 3600, gt=0)
+    reaper_interval_s: float = Field(60.0, gt=0)
+    retry_backoff_s: float = Field(10.0, ge=0)
+    worker_max_tasks_per_child: int = Field(50, ge=1)
+    worker_concurrency: int = Field(1, ge=1)
+
+    # Uploads and quotas (U1, A5).
+    max_upload_bytes: int = Field(256 * MiB, gt=0)
+    max_upload_bytes_dense: int = Field(4 * GiB, gt=0)
+    upload_chunk_bytes: int = Field(8 * MiB, gt=0, le=8 * MiB)
+    submissions_per_day: int = Field(5, ge=0)
+    max_active: int = Field(2, ge=0)
+
+    # Embedded mode (featbench serve).
+    embedded_worker: bool = True
+    build_default_benchmark: bool = True
+
+    @model_validator(mode="after")
+    def _defaults(self) -> Settings:
+        home = self.home.expanduser().resolve()
+        self.home = home
+        if not self.database_url:
+            self.database_url = f"sqlite:///{home / 'featbench.db'}"
+        if not self.broker_url:
+            self.broker_url = f"sqla+sqlite:///{home / 'broker.db'}"
+        if not self.storage_url:
+            self.storage_url = str(home / "storage")
+        if not self.visibility_timeout:
+            self.visibility_timeout = 2 * self.task_time_limit
+        return self
+
+    @property
+    def soft_time_limit(self) -> int:
+        return max(1, int(0.9 * self.task_time_limit))
+
+    @property
+    def broker_is_redis(self) -> bool:
+        return self.broker_url.startswith(("redis://", "rediss://"))
+
+    @property
+    def cache_dir(self) -> Path:
+        """Worker-local cache of materialised benchmarks (by benchmark_hash)."""
+        return self.home / "cache"
+
+    @property
+    def staging_dir(self) -> Path:
+        return self.home / "staging"
+
+    def upload_limit(self, track: str | None) -> int:
+        return self.max_upload_bytes_dense if track == "dense-description" else \
+            self.max_upload_bytes
+
+    def ensure_home(self) -> None:
+        for d in (self.home, self.staging_dir, self.cache_dir):
+            d.mkdir(parents=True, exist_ok=True)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings, read once."""
+    return Settings()

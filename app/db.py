@@ -1,0 +1,42 @@
+"""Engine and sessions built from Settings (nothing connects at import)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings
+
+
+def make_engine(settings: Settings | str, **kwargs: Any) -> Engine:
+    """An engine for ``settings.database_url`` (SQLite gets WAL and a busy timeout)."""
+    url = settings if isinstance(settings, str) else settings.database_url
+    if url.startswith("sqlite"):
+        if isinstance(settings, Settings):
+            settings.ensure_home()
+        engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False},
+                               **kwargs)
+
+        @event.listens_for(engine, "connect")
+        def _pragmas(dbapi_conn: Any, _record: Any) -> None:
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA busy_timeout=30000")
+            cur.close()
+
+        return engine
+    return create_engine(url, pool_pre_ping=True, **kwargs)
+
+
+def make_session_factory(engine: Engine) -> sessionmaker[Session]:
+    return sessionmaker(engine, expire_on_commit=False)
+
+
+def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
+    """A FastAPI dependency body: one session per request, closed afterwards."""
+    with factory() as session:
+        yield session
