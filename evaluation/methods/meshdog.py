@@ -1,0 +1,205 @@
+"""Mesh-DoG (Zaharescu, Boyer, Varanasi, Horaud, "Surface feature detection and description
+with applications to mesh matching", CVPR 2009); spec §2.3.
+
+Independent implementation from the paper (no reference code used), label
+*re-implementation*.
+
+1. f: mean curvature H = 1/2 |M^-1 L V| signed by the vertex normal (``meshdog-mean``) or
+   Gaussian curvature = angle defect / mixed area (``meshdog-gauss``), with the Meyer et al.
+   2002 operators of libigl (``cotmatrix``, ``massmatrix`` VORONOI, ``gaussian_curvature``);
+   on non-edge-manifold meshes L and M come from robust-laplacian.
+2. W: row-normalised Gaussian over {v} u N1(v), weights exp(-|u - v|^2 / 2 sigma^2),
+   sigma = 2^(1/3) e_avg.
+3. Scale space: 3 octaves x 6 levels; a level of octave i applies W 2^i times, giving
+   F_1..F_18 (F_0 = f) and DoG_k = F_k - F_{k-1}; scale s_k = e_avg sqrt(n_k), n_k the
+   cumulative number of W steps.
+4. Extrema: DoG_k(v) >= (<=) every value on {v} u N1(v) at levels k-1..k+1 and strictly
+   beyond at least one; boundary vertices and valence < 3 are skipped.
+5. Selection: N points with per-level quotas proportional to the extremum counts (largest
+   remainder), the largest |DoG| first in each level.  A vertex that is an extremum at
+   several levels keeps its largest-|DoG| level (so points are distinct).
+
+Deviation: DoG_k is scale-normalised, multiplied by n_k / (n_k - n_{k-1}) (t dF/dt, as
+SIFT's constant-ratio DoG is implicitly).  With the raw difference the first level of each
+octave (two or four steps against one or two below) dominates its neighbours, and on michael0
+every extremum fell on levels 7 and 13, an artefact of the sampling; dividing by the steps
+alone leaves |DoG| decreasing with scale everywhere, so there were no extrema at all.
+
+The corner (Hessian) test of the paper is off, as in the spec; NaN/inf curvature values
+(degenerate neighbourhoods) become 0 and are counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.sparse as sp
+
+from evaluation.methods.base import MethodConfig, PointFeatures
+from evaluation.methods.cache import MeshData, bump, mesh_data
+from evaluation.methods.harris3d import select_top
+from evaluation.types import Shape
+
+N_OCTAVES = 3
+LEVELS_PER_OCTAVE = 6
+
+
+@dataclass(frozen=True)
+class ScaleSpace:
+    """F_0..F_18 of one function (rows: levels), with cumulative steps and scales."""
+
+    levels: npt.NDArray[np.float64]  # (19, n)
+    steps: npt.NDArray[np.int64]  # (19,) cumulative W applications n_k
+    scales: npt.NDArray[np.float64]  # (19,) s_k = e_avg sqrt(n_k)
+
+    @property
+    def dog(self) -> npt.NDArray[np.float64]:
+        """(18, n): row k-1 holds DoG_k = (F_k - F_{k-1}) n_k / (n_k - n_{k-1}).
+
+        Scale-normalised (see the module's deviations).
+        """
+        return np.diff(self.levels, axis=0) * (self.steps[1:] / np.diff(self.steps))[:, None]
+
+
+def _submesh(md: MeshData) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    remap = np.full(md.n, -1, np.int64)
+    remap[md.valid_idx] = np.arange(len(md.valid_idx))
+    return md.vertices[md.valid_idx], remap[md.valid_faces]
+
+
+def curvature(md: MeshData, kind: str) -> npt.NDArray[np.float64]:
+    """(n,) mean (``mean``) or Gaussian (``gauss``) curvature of the valid vertices (0 elsewhere)."""
+    import igl
+
+    out = np.zeros(md.n)
+    if not len(md.valid_idx):
+        return out
+    v, f = _submesh(md)
+    manifold = bool(igl.is_edge_manifold(f)[0])
+    if manifold:
+        lap = -igl.cotmatrix(v, f)  # positive semi-definite
+        mass = igl.massmatrix(v, f, igl.MASSMATRIX_TYPE_VORONOI).diagonal()
+    else:
+        import robust_laplacian
+
+        bump("meshdog_robust_laplacian")
+        lap, m = robust_laplacian.mesh_laplacian(v, f)
+        mass = m.diagonal()
+    with np.errstate(all="ignore"):
+        if kind == "mean":
+            hn = -(lap @ v) / mass[:, None]  # = 2 H n (mean-curvature normal)
+            nrm = md.normals[md.valid_idx]
+            val = 0.5 * np.linalg.norm(hn, axis=1) * np.sign(np.einsum("ij,ij->i", hn, nrm))
+        elif kind == "gauss":
+            val = igl.gaussian_curvature(v, f) / mass
+        else:
+            raise ValueError(f"unknown curvature {kind!r}")
+    bad = ~np.isfinite(val)
+    bump("nonfinite", int(bad.sum()))
+    out[md.valid_idx] = np.where(bad, 0.0, val)
+    return out
+
+
+def smoothing_operator(md: MeshData) -> sp.csr_matrix:
+    """Row-normalised Gaussian W over {v} u N1(v), sigma = 2^(1/3) e_avg (identity off valid)."""
+    r = md.ring(1)
+    rows = np.repeat(np.arange(md.n), np.diff(r.indptr))
+    d2 = ((md.vertices[rows] - md.vertices[r.indices]) ** 2).sum(1)
+    sigma = 2 ** (1 / 3) * md.e_avg
+    w = np.exp(-d2 / (2 * sigma**2))
+    w[~md.valid[rows]] = 0.0
+    w[(rows == r.indices) & ~md.valid[rows]] = 1.0
+    mat = sp.csr_matrix((w, (rows, r.indices)), shape=(md.n, md.n))
+    s = np.asarray(mat.sum(1)).ravel()
+    return sp.csr_matrix(sp.diags_array(1.0 / np.where(s > 0, s, 1.0)) @ mat)
+
+
+def scale_space(md: MeshData, kind: str) -> ScaleSpace:
+    """The memoised Mesh-DoG scale space of ``kind`` curvature (shared with Mesh-HoG)."""
+    key = f"meshdog-scale-space:{kind}"
+    cached = md.memo.get(key)
+    if isinstance(cached, ScaleSpace):
+        return cached
+    w = smoothing_operator(md)
+    cur = curvature(md, kind)
+    levels, steps = [cur], [0]
+    for octave in range(N_OCTAVES):
+        for _ in range(LEVELS_PER_OCTAVE):
+            for _ in range(2**octave):
+                cur = w @ cur
+            levels.append(cur)
+            steps.append(steps[-1] + 2**octave)
+    st = np.asarray(steps, np.int64)
+    ss = ScaleSpace(np.asarray(levels), st, md.e_avg * np.sqrt(st.astype(np.float64)))
+    md.memo[key] = ss
+    return ss
+
+
+def _ring_extreme(md: MeshData, values: npt.NDArray[np.float64], fn: np.ufunc
+                  ) -> npt.NDArray[np.float64]:
+    r = md.ring(1)
+    return fn.reduceat(values[r.indices], r.indptr[:-1])
+
+
+def extrema(md: MeshData, ss: ScaleSpace) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64],
+                                                   npt.NDArray[np.float64]]:
+    """(vertex, level k, |DoG_k|) of every scale-space extremum, k in 2..17."""
+    dog = ss.dog
+    eligible = md.valid & ~md.boundary & (np.diff(md.adjacency.indptr) >= 3)
+    mx = np.array([_ring_extreme(md, d, np.maximum) for d in dog])
+    mn = np.array([_ring_extreme(md, d, np.minimum) for d in dog])
+    out_v, out_k, out_s = [], [], []
+    for k in range(2, dog.shape[0]):  # DoG_k is row k-1; neighbours rows k-2, k
+        d = dog[k - 1]
+        hi = np.max(mx[k - 2:k + 1], axis=0)
+        lo = np.min(mn[k - 2:k + 1], axis=0)
+        is_max = (d >= hi) & (lo < d)
+        is_min = (d <= lo) & (hi > d)
+        v = np.flatnonzero(eligible & (is_max | is_min))
+        out_v.append(v)
+        out_k.append(np.full(len(v), k))
+        out_s.append(np.abs(d[v]))
+    return np.concatenate(out_v), np.concatenate(out_k), np.concatenate(out_s)
+
+
+def quota_select(v: npt.NDArray[np.int64], k: npt.NDArray[np.int64],
+                 s: npt.NDArray[np.float64], n: int) -> npt.NDArray[np.int64]:
+    """Positions of the selected extrema: per-level quotas (largest remainder), best |DoG|."""
+    order = np.lexsort((k, v, -s))
+    _, first = np.unique(v[order], return_index=True)  # each vertex at its best level
+    keep = order[np.sort(first)]
+    levels, counts = np.unique(k[keep], return_counts=True)
+    total = int(counts.sum())
+    if total <= n:
+        return keep
+    exact = n * counts / total
+    quota = np.floor(exact).astype(np.int64)
+    rem = n - int(quota.sum())
+    quota[np.lexsort((levels, -(exact - quota)))[:rem]] += 1
+    chosen = []
+    for lev, q in zip(levels, quota, strict=True):
+        at = keep[k[keep] == lev]
+        at = at[np.lexsort((v[at], -s[at]))]
+        chosen.append(at[:q])
+    return np.concatenate(chosen)
+
+
+@dataclass(frozen=True)
+class MeshDoG:
+    """Mesh-DoG detector; ``config``: ``function`` (mean|gauss), ``n``."""
+
+    config: MethodConfig
+
+    def detect(self, shape: Shape, rng: np.random.Generator) -> PointFeatures:
+        md = mesh_data(shape)
+        ss = scale_space(md, self.config["function"])
+        v, k, s = extrema(md, ss)
+        if not len(v):
+            fb = select_top(md, np.where(md.valid, np.abs(ss.dog[0]), -np.inf),
+                            np.zeros(0, np.int64), 1)
+            lev = np.full(len(fb), 2)
+            return PointFeatures(fb.idx, fb.score, lev, ss.scales[lev])
+        pos = quota_select(v, k, s, int(self.config["n"]))
+        return PointFeatures(v[pos], s[pos], k[pos], ss.scales[k[pos]])

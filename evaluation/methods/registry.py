@@ -1,0 +1,178 @@
+"""The registry of named baseline configurations (spec baselines.md §1.2).
+
+Each :class:`Entry` names a track, a detector and/or a descriptor (built from frozen
+configs), a tier, a citation and a label (``faithful`` once the constants were checked against
+the paper, ``re-implementation`` until then).  Entries are frozen; tests override parameters
+with :meth:`Entry.with_params` (a smaller K, say).  ``random-N`` and ``fps-N`` accept any N
+(``random-400`` is listed); point descriptors run on ``meshdog-mean`` points unless named
+otherwise.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+from typing import Any
+
+from evaluation.methods.base import MethodConfig
+
+VERSION = "1"
+K_EIG = 200
+
+CITE = {
+    "random": "chance-level sanity baseline",
+    "fps": "farthest-point sampling (Eldar et al. 1997) on edge-graph distances",
+    "harris": "Sipiran & Bustos, Harris 3D, The Visual Computer 27(11), 2011",
+    "meshdog": "Zaharescu, Boyer, Varanasi & Horaud, Surface feature detection and description "
+               "with applications to mesh matching, CVPR 2009",
+    "mser": "Litman, Bronstein & Bronstein, Diffusion-geometric maximally stable component "
+            "detection in deformable shapes, Computers & Graphics 35(3), 2011",
+    "hks": "Sun, Ovsjanikov & Guibas, A concise and provably informative multi-scale signature "
+           "based on heat diffusion, SGP 2009",
+    "sihks": "Bronstein & Kokkinos, Scale-invariant heat kernel signatures for non-rigid shape "
+             "recognition, CVPR 2010",
+    "spin": "Johnson & Hebert, Using spin images for efficient object recognition in cluttered "
+            "3D scenes, PAMI 21(5), 1999",
+    "hog": "Zaharescu et al., CVPR 2009 (MeshHOG)",
+}
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One registered baseline."""
+
+    name: str
+    track: str
+    tier: int
+    summary: str
+    citation: str
+    label: str
+    detector: tuple[str, MethodConfig] | None = None  # (class path, config)
+    descriptor: tuple[str, MethodConfig] | None = None
+
+    def with_params(self, **params: Any) -> Entry:
+        """A copy whose detector and descriptor configs take the given parameters (when they
+        have them)."""
+        def upd(part: tuple[str, MethodConfig] | None) -> tuple[str, MethodConfig] | None:
+            if part is None:
+                return None
+            cfg = part[1]
+            known = {k: v for k, v in params.items() if k in dict(cfg.params)}
+            return (part[0], cfg.replace(**known)) if known else part
+        return replace(self, detector=upd(self.detector), descriptor=upd(self.descriptor))
+
+    def build(self) -> tuple[Any, Any]:
+        """Instantiate (detector, descriptor); either may be None."""
+        return (_instantiate(self.detector), _instantiate(self.descriptor))
+
+    @property
+    def configs(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for role, part in (("detector", self.detector), ("descriptor", self.descriptor)):
+            if part is not None:
+                out[role] = {**part[1].to_dict(), "config_hash": part[1].config_hash}
+        return out
+
+
+def _instantiate(part: tuple[str, MethodConfig] | None) -> Any:
+    if part is None:
+        return None
+    import importlib
+
+    mod, cls = part[0].rsplit(".", 1)
+    return getattr(importlib.import_module(f"evaluation.methods.{mod}"), cls)(part[1])
+
+
+def _cfg(name: str, **params: Any) -> MethodConfig:
+    return MethodConfig.make(name, VERSION, **params)
+
+
+RE = "re-implementation"
+_MESHDOG_MEAN = ("meshdog.MeshDoG", _cfg("meshdog-mean", function="mean", n=400))
+_MESHDOG_GAUSS = ("meshdog.MeshDoG", _cfg("meshdog-gauss", function="gauss", n=400))
+_MSER_VW = ("shape_mser.ShapeMSER", _cfg("shape-mser-vw-hks", weights="vw-hks", t_units=512.0,
+                                        k=K_EIG, delta=0.05, min_area=0.01, max_area=0.5,
+                                        max_q=0.5, max_iou=0.9))
+_SIHKS = ("hks.SIHKS", _cfg("si-hks", k=K_EIG, n_freq=6))
+
+
+def _point(name: str, summary: str, cite: str, det: tuple[str, MethodConfig],
+           label: str = RE) -> Entry:
+    return Entry(name, "point-detection", 1, summary, CITE[cite], label, detector=det)
+
+
+def _entries() -> dict[str, Entry]:
+    e = [
+        _point("random-400", "400 uniformly random valid vertices (chance level)", "random",
+               ("random_points.RandomPoints", _cfg("random-400", n=400)), label="faithful"),
+        _point("fps-400", "farthest-point sampling, 400 points, edge-graph Dijkstra", "fps",
+               ("fps.FarthestPoints", _cfg("fps-400", n=400)), label="faithful"),
+        *[_point(f"harris3d-{m}", f"Harris 3D, {desc} neighbourhood, top 1 % of vertices",
+                 "harris", ("harris3d.Harris3D", _cfg(f"harris3d-{m}", mode=m, fraction=0.01,
+                                                      max_depth=6, reach=0.01)))
+          for m, desc in (("ring1", "1-ring"), ("ring2", "2-ring"),
+                          ("adaptive", "adaptive (0.01 diag)"))],
+        _point("meshdog-mean", "Mesh-DoG on mean curvature, 400 points", "meshdog",
+               _MESHDOG_MEAN),
+        _point("meshdog-gauss", "Mesh-DoG on Gaussian curvature, 400 points", "meshdog",
+               _MESHDOG_GAUSS),
+        Entry("shape-mser-vw-hks", "region-detection", 1,
+              "Shape-MSER, vertex-weighted log HKS at t = 512 u^2", CITE["mser"], RE,
+              detector=_MSER_VW),
+        Entry("shape-mser-ew-hks", "region-detection", 1,
+              "Shape-MSER, edge-weighted log 1/heat kernel at t = 512 u^2", CITE["mser"], RE,
+              detector=("shape_mser.ShapeMSER", MethodConfig(
+                  "shape-mser-ew-hks", VERSION, _MSER_VW[1].replace(weights="ew-hks").params))),
+        Entry("hks", "dense-description", 1, "heat kernel signature, 16 log-spaced times",
+              CITE["hks"], RE, descriptor=("hks.HKS", _cfg("hks", k=K_EIG, n_times=16))),
+        Entry("si-hks", "dense-description", 1, "scale-invariant HKS, 6 frequencies",
+              CITE["sihks"], RE, descriptor=_SIHKS),
+        Entry("region-si-hks", "region-description", 1,
+              "area-weighted mean si-hks over shape-mser-vw-hks regions", CITE["sihks"], RE,
+              detector=_MSER_VW, descriptor=_SIHKS),
+        Entry("spin-image", "point-description", 1,
+              "spin images (16x16, bin e_avg) at meshdog-mean points", CITE["spin"], RE,
+              detector=_MESHDOG_MEAN,
+              descriptor=("spin_image.SpinImage", _cfg("spin-image", bin="e_avg",
+                                                       n_bins=16, max_angle=60.0))),
+        Entry("si-spin-image", "point-description", 1,
+              "scale-adaptive spin images (bin 4 s_k / 16) at meshdog-mean points",
+              CITE["spin"] + "; Darom & Keller, TIP 2012", RE, detector=_MESHDOG_MEAN,
+              descriptor=("spin_image.SpinImage", _cfg("si-spin-image", bin="scale",
+                                                       n_bins=16, max_angle=60.0))),
+        Entry("mesh-hog", "point-description", 1, "MeshHOG 96-d at meshdog-mean points",
+              CITE["hog"], RE, detector=_MESHDOG_MEAN,
+              descriptor=("mesh_hog.MeshHoG", _cfg("mesh-hog", function="mean",
+                                                   area_fraction=0.03))),
+        Entry("mesh-hog-gauss", "point-description", 1,
+              "MeshHOG 96-d on Gaussian curvature at meshdog-gauss points", CITE["hog"], RE,
+              detector=_MESHDOG_GAUSS,
+              descriptor=("mesh_hog.MeshHoG", _cfg("mesh-hog-gauss", function="gauss",
+                                                   area_fraction=0.03))),
+    ]
+    return {x.name: x for x in e}
+
+
+REGISTRY: dict[str, Entry] = _entries()
+_SIZED = {"random": ("random_points.RandomPoints", "uniformly random valid vertices", "random",
+                     "faithful"),
+          "fps": ("fps.FarthestPoints", "farthest-point sampling, edge-graph Dijkstra", "fps",
+                  "faithful")}
+_SIZED_RE = re.compile(r"^(random|fps)-([1-9][0-9]{0,5})$")
+
+
+def get(name: str) -> Entry:
+    """The entry called ``name`` (``random-N``/``fps-N`` for any N); KeyError if unknown."""
+    if name in REGISTRY:
+        return REGISTRY[name]
+    m = _SIZED_RE.match(name)
+    if m:
+        path, what, cite, label = _SIZED[m.group(1)]
+        n = int(m.group(2))
+        return _point(name, f"{n} points, {what}", cite, (path, _cfg(name, n=n)), label=label)
+    raise KeyError(name)
+
+
+def names() -> list[str]:
+    return list(REGISTRY)
+
