@@ -22,6 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", metavar="RESULT.json", help="write the result JSON here")
     p.add_argument("--table", choices=["terminal", "markdown", "csv", "latex", "none"],
                    default="terminal", help="how to print the table (default: terminal)")
+    p.add_argument("--plot", metavar="CURVES.svg",
+                   help="write an SVG of repeatability vs rho (or overlap) per class")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
                    help="processes for the null-side geodesics (default: all cores)")
@@ -147,6 +149,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         tmp = out.with_name(out.name + ".tmp")
         tmp.write_text(json.dumps(result, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         os.replace(tmp, out)
+    if getattr(args, "plot", None):
+        from evaluation.plots import result_curves_svg
+
+        Path(args.plot).write_text(result_curves_svg(result), encoding="utf-8")
     _print_table(result, args.table)
     print(f"scored {len(result['per_shape'])} shapes in {elapsed:.1f} s"
           + (f"; result written to {args.out}" if args.out else ""), file=sys.stderr)

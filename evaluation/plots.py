@@ -1,0 +1,89 @@
+"""Dependency-free SVG line charts of result curves (repeatability vs rho or overlap, per class).
+
+Used by ``featbench evaluate --plot`` and reusable by the portal: no external resource, no
+JavaScript, readable offline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from html import escape
+from typing import Any
+
+from evaluation.protocol import ROW_LABELS, TABLE_ROW_ORDER
+
+#: Colour-blind-safe palette (Okabe-Ito plus greys), one colour per class in table order.
+PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442",
+           "#000000", "#999999", "#882255", "#44AA99", "#117733")
+
+
+def line_chart(x: Sequence[float], series: Mapping[str, Sequence[float]], *, title: str,
+               xlabel: str, ylabel: str, ymax: float = 100.0, width: int = 640,
+               height: int = 400) -> str:
+    """An SVG line chart; ``series`` maps a label to y values aligned with ``x``."""
+    left, right, top, bottom = 60, 150, 36, 48
+    pw, ph = width - left - right, height - top - bottom
+    x0, x1 = (min(x), max(x)) if x else (0.0, 1.0)
+    span = (x1 - x0) or 1.0
+
+    def px(v: float) -> float:
+        return left + (v - x0) / span * pw
+
+    def py(v: float) -> float:
+        return top + ph - max(0.0, min(v, ymax)) / ymax * ph
+
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+           f'viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12" '
+           f'role="img" aria-label="{escape(title)}">',
+           f'<title>{escape(title)}</title>',
+           '<rect width="100%" height="100%" fill="white"/>',
+           f'<text x="{left + pw / 2}" y="20" text-anchor="middle" font-size="14">'
+           f'{escape(title)}</text>']
+    for i in range(6):  # horizontal grid and y ticks
+        v = ymax * i / 5
+        y = py(v)
+        out.append(f'<line x1="{left}" y1="{y:.1f}" x2="{left + pw}" y2="{y:.1f}" '
+                   'stroke="#ddd"/>')
+        out.append(f'<text x="{left - 6}" y="{y + 4:.1f}" text-anchor="end">{v:g}</text>')
+    for i in range(6):
+        v = x0 + span * i / 5
+        xx = px(v)
+        out.append(f'<text x="{xx:.1f}" y="{top + ph + 16}" text-anchor="middle">'
+                   f'{v:.3g}</text>')
+    out.append(f'<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" '
+               'stroke="#444"/>')
+    out.append(f'<text x="{left + pw / 2}" y="{height - 10}" text-anchor="middle">'
+               f'{escape(xlabel)}</text>')
+    out.append(f'<text x="16" y="{top + ph / 2}" text-anchor="middle" '
+               f'transform="rotate(-90 16 {top + ph / 2})">{escape(ylabel)}</text>')
+    for k, (label, ys) in enumerate(series.items()):
+        colour = PALETTE[k % len(PALETTE)]
+        pts = " ".join(f"{px(a):.1f},{py(b):.1f}" for a, b in zip(x, ys, strict=False)
+                       if b is not None)
+        if pts:
+            out.append(f'<polyline points="{pts}" fill="none" stroke="{colour}" '
+                       f'stroke-width="2"><title>{escape(label)}</title></polyline>')
+        ly = top + 14 + 16 * k
+        out.append(f'<line x1="{left + pw + 12}" y1="{ly - 4}" x2="{left + pw + 30}" '
+                   f'y2="{ly - 4}" stroke="{colour}" stroke-width="2"/>')
+        out.append(f'<text x="{left + pw + 34}" y="{ly}">{escape(label)}</text>')
+    out.append("</svg>")
+    return "\n".join(out) + "\n"
+
+
+def result_curves_svg(result: Mapping[str, Any]) -> str:
+    """Repeatability (%) per class against rho (points) or overlap (regions)."""
+    curves = result.get("curves") or {}
+    grid = curves.get("grid") or []
+    by_class = curves.get("by_class") or {}
+    order = [c for c in TABLE_ROW_ORDER if by_class.get(c)]
+    series = {ROW_LABELS.get(c, c): [100.0 * v if v is not None else None
+                                     for v in by_class[c]] for c in order}
+    points = result.get("track") == "point-detection"
+    return line_chart(
+        grid, series,
+        title=f"{result.get('method', '')} on {result.get('benchmark', '')}: "
+              f"{'repeatability vs rho' if points else 'region repeatability vs overlap'}",
+        xlabel="geodesic radius rho (null units)" if points else "overlap threshold",
+        ylabel="repeatability (%)",
+    )
