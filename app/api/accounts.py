@@ -1,0 +1,26 @@
+"""Accounts and API tokens."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.api.deps import SessionDep
+from app.schemas import TokenCreate, TokenPublic, UserCreate, UserPublic
+from app.services import users
+
+router = APIRouter(tags=["accounts"])
+
+
+@router.post("/users", status_code=201, response_model=UserPublic)
+def create_user(body: UserCreate, session: SessionDep) -> UserPublic:
+    user = users.create_user(session, body.email, body.password, body.name)
+    session.commit()
+    return UserPublic.model_validate(user)
+
+
+@router.post("/tokens", status_code=201, response_model=TokenPublic)
+def create_token(body: TokenCreate, session: SessionDep) -> TokenPublic:
+    user = users.authenticate(session, body.email, body.password)
+    token = users.issue_token(session, user)
+    session.commit()
+    return TokenPublic(token=token)

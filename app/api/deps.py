@@ -1,0 +1,47 @@
+"""Request dependencies: settings, session (with its after-commit sender), storage, user."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.models import User
+from app.services import dispatch, users
+from app.services.errors import Unauthorized
+from app.storage import Storage
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings  # type: ignore[no-any-return]
+
+
+def get_session(request: Request) -> Iterator[Session]:
+    with request.app.state.session_factory() as session:
+        dispatch.bind(session, request.app.state.sender)
+        yield session
+
+
+def get_storage(request: Request) -> Storage:
+    return request.app.state.storage  # type: ignore[no-any-return]
+
+
+SessionDep = Annotated[Session, Depends(get_session)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StorageDep = Annotated[Storage, Depends(get_storage)]
+
+
+def current_user(request: Request, session: SessionDep) -> User:
+    auth = request.headers.get("authorization", "")
+    scheme, _, token = auth.partition(" ")
+    if scheme.lower() != "bearer" or not token:
+        raise Unauthorized("an API token is required (Authorization: Bearer TOKEN)")
+    user = users.user_for_token(session, token.strip())
+    session.commit()  # last_used_at
+    return user
+
+
+CurrentUser = Annotated[User, Depends(current_user)]

@@ -1,0 +1,22 @@
+"""Leaderboards: public, ranked (B5), JSON or CSV (B8)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter
+from fastapi.responses import PlainTextResponse
+
+from app.api.deps import SessionDep
+from app.services import leaderboards
+
+router = APIRouter(tags=["leaderboards"])
+
+
+@router.get("/leaderboards/{benchmark}/{track}", response_model=None)
+def get_board(benchmark: str, track: str, session: SessionDep,
+              format: Literal["json", "csv"] = "json") -> Any:
+    data = leaderboards.board(session, benchmark, track)
+    if format == "csv":
+        return PlainTextResponse(leaderboards.to_csv(data), media_type="text/csv")
+    return data

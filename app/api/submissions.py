@@ -1,0 +1,64 @@
+"""Submissions: upload (validated before queueing), read back (owner only), cancel."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, UploadFile
+
+from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep
+from app.schemas import ErrorBody, Quota, SubmissionAccepted, SubmissionPublic
+from app.services import submissions, uploads
+
+router = APIRouter(tags=["submissions"])
+
+
+@router.post("/submissions", status_code=202, response_model=SubmissionAccepted,
+             responses={413: {"model": ErrorBody}, 422: {"model": ErrorBody},
+                        429: {"model": ErrorBody}})
+def create_submission(user: CurrentUser, session: SessionDep, settings: SettingsDep,
+                      storage: StorageDep, file: Annotated[UploadFile, File()],
+                      benchmark: Annotated[str, Form()],
+                      method: Annotated[str | None, Form()] = None,
+                      publish: Annotated[bool, Form()] = False) -> SubmissionAccepted:
+    staged = uploads.stage(file.file, settings.staging_dir, settings.max_upload_bytes_dense,
+                           settings.upload_chunk_bytes)
+    try:
+        sub, score = submissions.create(session, storage, settings, user, benchmark, staged,
+                                        method, publish)
+        session.commit()
+    finally:
+        staged.discard()
+    return SubmissionAccepted(id=sub.id, status=score.state)
+
+
+def _public(session: SessionDep, sub: submissions.Submission) -> SubmissionPublic:
+    score = submissions.current_score(session, sub)
+    assert score is not None
+    return SubmissionPublic(
+        id=sub.id, status=score.state, error=score.error, result=score.result,
+        benchmark=sub.benchmark.name, track=sub.track, method=sub.method.name, size=sub.size,
+        sha256=sub.sha256, attempt=score.attempt, evaluator_version=score.evaluator_version,
+        protocol=score.protocol, created_at=sub.created_at.isoformat())
+
+
+@router.get("/submissions/{submission_id}", response_model=SubmissionPublic,
+            responses={404: {"model": ErrorBody}})
+def get_submission(submission_id: int, user: CurrentUser,
+                   session: SessionDep) -> SubmissionPublic:
+    return _public(session, submissions.for_user(session, user, submission_id))
+
+
+@router.post("/submissions/{submission_id}/cancel", response_model=SubmissionPublic,
+             responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+def cancel_submission(submission_id: int, user: CurrentUser,
+                      session: SessionDep) -> SubmissionPublic:
+    submissions.cancel(session, user, submission_id)
+    session.commit()
+    return _public(session, submissions.for_user(session, user, submission_id))
+
+
+@router.get("/me/quota", response_model=Quota)
+def my_quota(user: CurrentUser, session: SessionDep, settings: SettingsDep,
+             track: str = "point-detection") -> Quota:
+    return Quota.model_validate(submissions.quota(session, settings, user, track))

@@ -1,0 +1,199 @@
+"""``featbench serve``, ``worker``, ``benchmark add`` and ``submit`` (contract.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+TERMINAL = ("scored", "failed", "cancelled")
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    s = sub.add_parser("serve", help="run the service (embedded default: no configuration)")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--no-worker", action="store_true",
+                   help="do not start the embedded worker (FEATBENCH_EMBEDDED_WORKER=0)")
+    s.add_argument("--no-build", action="store_true",
+                   help="do not build the default benchmark on first start "
+                   "(FEATBENCH_BUILD_DEFAULT_BENCHMARK=0)")
+    s.set_defaults(func=cmd_serve)
+
+    w = sub.add_parser("worker", help="run a Celery worker against the configured broker")
+    w.add_argument("--beat", action="store_true", help="also run the reaper schedule")
+    w.add_argument("--concurrency", type=int, help="processes (default FEATBENCH_WORKER_CONCURRENCY)")
+    w.add_argument("--queues", default="score,rescore,maintenance")
+    w.add_argument("--loglevel", default="info")
+    w.set_defaults(func=cmd_worker)
+
+    b = sub.add_parser("benchmark", help="manage registered benchmarks (organiser)")
+    bsub = b.add_subparsers(dest="benchmark_command", metavar="ACTION")
+    add = bsub.add_parser("add", help="register a built benchmark directory")
+    add.add_argument("dir", metavar="DIR")
+    add.add_argument("--name", help="name on the service (default: the manifest's name)")
+    add.set_defaults(func=cmd_benchmark_add)
+
+    c = sub.add_parser("submit", help="upload a submission to a server and wait for its score")
+    c.add_argument("submission", metavar="SUBMISSION")
+    c.add_argument("--server", required=True, metavar="URL")
+    c.add_argument("--token", required=True)
+    c.add_argument("--benchmark", metavar="NAME", help="default: the server's only benchmark")
+    c.add_argument("--method", help="method name (default: the bundle manifest's)")
+    c.add_argument("--publish", action="store_true", help="show the method on the board")
+    c.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait for the score")
+    c.add_argument("--no-wait", action="store_true")
+    c.set_defaults(func=cmd_submit)
+
+
+def _prepare(settings: Any) -> None:
+    from app.migrate import upgrade
+
+    settings.ensure_home()
+    upgrade(settings.database_url)
+
+
+def register_dir(settings: Any, directory: str | Path, name: str | None = None) -> Any:
+    from app.db import make_engine, make_session_factory
+    from app.services import benchmarks
+    from app.storage import make_storage
+
+    engine = make_engine(settings)
+    try:
+        with make_session_factory(engine)() as session:
+            row = benchmarks.register(session, make_storage(settings.storage_url), directory,
+                                      name)
+            session.commit()
+            return row
+    finally:
+        engine.dispose()
+
+
+def _has_benchmark(settings: Any) -> bool:
+    from app.db import make_engine, make_session_factory
+    from app.services import benchmarks
+
+    engine = make_engine(settings)
+    try:
+        with make_session_factory(engine)() as session:
+            return bool(benchmarks.list_active(session))
+    finally:
+        engine.dispose()
+
+
+def cmd_benchmark_add(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from evaluation.errors import BenchmarkError
+
+    settings = get_settings()
+    _prepare(settings)
+    try:
+        row = register_dir(settings, args.dir, args.name)
+    except (BenchmarkError, ValueError) as exc:
+        print(f"featbench: {exc}", file=sys.stderr)
+        return 1
+    print(f"registered {row.name} v{row.version} ({row.n_shapes} shapes, "
+          f"hash {row.benchmark_hash[:12]})")
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.config import get_settings
+    from app.main import create_app
+    from worker import local
+
+    settings = get_settings()
+    _prepare(settings)
+    if settings.build_default_benchmark and not args.no_build and not _has_benchmark(settings):
+        from evaluation.datasets import build
+
+        out = settings.home / "benchmarks" / "default"
+        print(f"first start: building the default benchmark in {out} (a few minutes)",
+              file=sys.stderr)
+        build(out, progress=True)
+        register_dir(settings, out)
+    proc = None
+    if settings.embedded_worker and not args.no_worker:
+        proc = local.start(settings)
+    try:
+        uvicorn.run(create_app(settings), host=args.host, port=args.port)
+    finally:
+        if proc is not None:
+            local.stop(proc)
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from worker.celery_app import make_celery
+
+    settings = get_settings()
+    settings.ensure_home()
+    app = make_celery(settings)
+    argv = ["worker", "--loglevel", args.loglevel, "--queues", args.queues,
+            "--pool", "prefork",
+            "--concurrency", str(args.concurrency or settings.worker_concurrency)]
+    if args.beat:
+        argv += ["--beat", "--schedule", str(settings.home / "celerybeat-schedule")]
+    app.worker_main(argv)
+    return 0
+
+
+def submit(server: str, token: str, path: str | Path, benchmark: str | None = None,
+           method: str | None = None, publish: bool = False, timeout: float = 3600.0,
+           wait: bool = True, poll_s: float = 1.0) -> dict[str, Any]:
+    """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal."""
+    import httpx
+
+    base = server.rstrip("/") + "/api/v1"
+    headers = {"Authorization": f"Bearer {token}"}
+    with httpx.Client(headers=headers, timeout=httpx.Timeout(60.0, write=600.0)) as http:
+        if benchmark is None:
+            names = [b["name"] for b in http.get(f"{base}/benchmarks").raise_for_status().json()]
+            if len(names) != 1:
+                raise SystemExit(f"featbench: pass --benchmark (server has {names})")
+            benchmark = names[0]
+        data = {"benchmark": benchmark, "publish": str(publish).lower()}
+        if method:
+            data["method"] = method
+        with open(path, "rb") as f:
+            r = http.post(f"{base}/submissions", data=data,
+                          files={"file": (Path(path).name, f, "application/zip")})
+        if r.status_code != 202:
+            return {"status": "rejected", "http_status": r.status_code, **r.json()}
+        sid = r.json()["id"]
+        deadline = time.monotonic() + timeout
+        while True:
+            body = http.get(f"{base}/submissions/{sid}").raise_for_status().json()
+            if not wait or body["status"] in TERMINAL or time.monotonic() > deadline:
+                return body
+            time.sleep(poll_s)
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    body = submit(args.server, args.token, args.submission, args.benchmark, args.method,
+                  args.publish, args.timeout, wait=not args.no_wait)
+    status = body.get("status")
+    if status == "rejected":
+        err = body.get("error", {})
+        print(f"rejected ({body['http_status']}): {err.get('message')}", file=sys.stderr)
+        for p in err.get("details", {}).get("problems", []):
+            print(f"  {p.get('shape_id') or ''} {p.get('file') or ''}:{p.get('line') or ''} "
+                  f"{p.get('code')}: {p.get('message')}", file=sys.stderr)
+        return 2
+    print(f"submission {body['id']}: {status}", file=sys.stderr)
+    if status == "scored":
+        from app.commands.scoring import _print_table
+
+        _print_table(body["result"], "terminal")
+        return 0
+    if status == "failed":
+        print(f"error: {body.get('error')}", file=sys.stderr)
+        return 1
+    print(json.dumps({"id": body["id"], "status": status}))
+    return 0 if args.no_wait else 1

@@ -1,0 +1,87 @@
+"""``create_app(settings)``: routers under ``/api/v1`` and one error table (one JSON shape)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from app.api import accounts, benchmarks, leaderboards, submissions
+from app.config import Settings, get_settings
+from app.db import make_engine, make_session_factory
+from app.schemas import Health
+from app.services import dispatch
+from app.services.errors import ServiceError
+from app.storage import make_storage
+
+API = "/api/v1"
+MULTIPART_SLACK = 2**20  # form boundaries and fields around the file
+
+
+def error(status: int, code: str, message: str, **details: Any) -> JSONResponse:
+    return JSONResponse({"error": {"code": code, "message": message, "details": details}},
+                        status_code=status)
+
+
+class UploadLimit:
+    """413 on a Content-Length above the largest upload limit, before the body is read (U1)."""
+
+    def __init__(self, app: ASGIApp, limit: int):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["method"] in ("POST", "PUT"):
+            length = dict(scope["headers"]).get(b"content-length")
+            if length is not None and length.isdigit() and int(length) > self.limit:
+                resp = error(413, "too_large", f"the upload exceeds {self.limit} bytes",
+                             limit=self.limit)
+                await resp(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def create_app(settings: Settings | None = None,
+               sender: dispatch.Sender | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    settings.ensure_home()
+    app = FastAPI(title="featbench", version="1", openapi_url=f"{API}/openapi.json",
+                  docs_url=f"{API}/docs", redoc_url=None)
+    engine = make_engine(settings)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = make_session_factory(engine)
+    app.state.storage = make_storage(settings.storage_url)
+    app.state.sender = sender or dispatch.celery_sender(settings)
+
+    @app.get(f"{API}/health", response_model=Health, tags=["health"])
+    def health() -> Health:
+        return Health(status="ok")
+
+    for r in (accounts.router, benchmarks.router, submissions.router, leaderboards.router):
+        app.include_router(r, prefix=API)
+
+    @app.exception_handler(ServiceError)
+    async def _service(_: Request, exc: ServiceError) -> JSONResponse:
+        return error(exc.status, exc.code, exc.message, **exc.details)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        return error(422, "invalid_request", "the request is malformed",
+                     errors=[{"loc": list(e["loc"]), "msg": e["msg"]} for e in exc.errors()])
+
+    @app.exception_handler(Exception)
+    async def _internal(_: Request, exc: Exception) -> JSONResponse:
+        return error(500, "internal_error", "internal server error")
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        return error(exc.status_code, code, str(exc.detail))
+
+    app.add_middleware(UploadLimit,
+                       limit=settings.max_upload_bytes_dense + MULTIPART_SLACK)
+    return app

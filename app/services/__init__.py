@@ -1,0 +1,1 @@
+"""Business rules of the service; functions take a Session and the caller commits."""

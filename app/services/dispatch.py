@@ -1,0 +1,111 @@
+"""Task names and the after-commit outbox (platform.md L7, conventions §2).
+
+``app`` reaches the worker only through these names.  :func:`enqueue` records a send on the
+session; the send goes out after the session commits and is dropped if it rolls back, so a
+task never sees a row that does not exist.  Every send carries ``expires``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import event
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+
+log = logging.getLogger("featbench.dispatch")
+
+TASK_SCORE = "featbench.score"
+TASK_REAP = "featbench.reap"
+QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE = "score", "rescore", "maintenance"
+QUEUES = (QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE)
+
+_PENDING = "featbench_pending_sends"
+_SENDER = "featbench_sender"
+
+
+@dataclass(frozen=True)
+class Send:
+    name: str
+    args: tuple[Any, ...]
+    queue: str
+    expires: float  # seconds from now
+    countdown: float = 0.0
+
+
+#: ``sender(send)`` puts one message on the broker.
+Sender = Callable[[Send], None]
+
+
+def broker_transport_options(settings: Settings) -> dict[str, Any]:
+    """Shared by the web client and the worker (L6: visibility timeout above the hard limit)."""
+    if settings.broker_is_redis:
+        return {"visibility_timeout": settings.visibility_timeout}
+    # kombu's SQLAlchemy transport passes its options to create_engine (nothing else).
+    if settings.broker_url.startswith("sqla+sqlite"):
+        return {"connect_args": {"timeout": 30}}
+    return {}
+
+
+def celery_sender(settings: Settings) -> Sender:
+    """A sender on a light Celery client (no task code is imported)."""
+    from celery import Celery
+
+    client = Celery("featbench-client", broker=settings.broker_url, set_as_current=False)
+    client.conf.update(broker_transport_options=broker_transport_options(settings),
+                       task_serializer="json", accept_content=["json"],
+                       broker_connection_retry_on_startup=True)
+
+    def send(s: Send) -> None:
+        check(s)
+        client.send_task(s.name, args=list(s.args), queue=s.queue, expires=s.expires,
+                         countdown=s.countdown or None)
+
+    return send
+
+
+def check(s: Send) -> None:
+    """Refuse a send without a positive expiry (L7)."""
+    if not (s.expires and s.expires > 0):
+        raise ValueError(f"task {s.name} sent without expires")
+
+
+def bind(session: Session, sender: Sender) -> Session:
+    """Attach the sender used for this session's after-commit sends."""
+    session.info[_SENDER] = sender
+    return session
+
+
+def enqueue(session: Session, send: Send) -> None:
+    """Send ``send`` after ``session`` commits (never if it rolls back)."""
+    check(send)
+    if _SENDER not in session.info:
+        raise RuntimeError("session has no sender; call dispatch.bind(session, sender)")
+    session.info.setdefault(_PENDING, []).append(send)
+
+
+def score_send(settings: Settings, score_id: int, attempt: int, *, countdown: float = 0.0,
+               queue: str = QUEUE_SCORE) -> Send:
+    return Send(TASK_SCORE, (score_id, attempt), queue, float(settings.task_expires_s),
+                countdown)
+
+
+@event.listens_for(Session, "after_commit")
+def _flush_sends(session: Session) -> None:
+    pending = session.info.pop(_PENDING, [])
+    sender = session.info.get(_SENDER)
+    for s in pending:
+        try:
+            sender(s)  # type: ignore[misc]
+        except Exception:  # the row is committed; the reaper re-sends queued work (L4)
+            log.exception("could not send %s%s after commit", s.name, s.args)
+
+
+@event.listens_for(Session, "after_soft_rollback")
+def _drop_sends(session: Session, previous_transaction: Any) -> None:
+    if previous_transaction.parent is None:  # the outermost transaction rolled back
+        session.info.pop(_PENDING, None)

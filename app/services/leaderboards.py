@@ -1,0 +1,97 @@
+"""Leaderboards (B1, B3-B5): one per (benchmark, track), a row per method.
+
+Each method shows its latest scored submission under the current evaluator version and the
+benchmark's active hash (versions are never mixed).  Rows are ranked by the track's key in
+its direction on values rounded to the 2 decimals shown; equal values share a rank
+(1, 2, 2, 4) and list fewer ``#points`` first, then by name.  Submission time is never used.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.models import Method, Score, State, Submission
+from app.services import benchmarks
+from app.services.errors import NotFound
+from evaluation.protocol import PROTOCOL
+from evaluation.version import EVALUATOR_VERSION
+
+TRACKS = ("point-detection", "region-detection", "point-description", "region-description",
+          "dense-description")
+#: Ranking key and whether higher is better, per track (B4: kappa for point detection).
+RANKING = {"point-detection": ("kappa", True), "region-detection": ("headline", True),
+           "point-description": ("headline", True), "region-description": ("headline", True),
+           "dense-description": ("headline", False)}
+
+
+def _row(method: Method, sub: Submission, score: Score) -> dict[str, Any]:
+    result = score.result or {}
+    table = result.get("table", {})
+    last = (table.get("columns") or [None])[-1]
+    per_class = {cls: vals.get(last) for cls, vals in table.get("rows", {}).items()}
+    return {"method": method.name, "is_baseline": method.is_baseline,
+            "owner_id": method.owner_id, "submission_id": sub.id,
+            "headline": score.headline, "kappa": score.kappa,
+            "n_points": score.mean_n_features, "per_class": per_class,
+            "evaluator_version": score.evaluator_version, "protocol": score.protocol,
+            "benchmark_hash": score.benchmark_hash,
+            "date": score.finished_at.isoformat() if score.finished_at else None}
+
+
+def board(session: Session, benchmark_name: str, track: str) -> dict[str, Any]:
+    if track not in TRACKS:
+        raise NotFound(f"no track {track!r}")
+    bench = benchmarks.active(session, benchmark_name)
+    q = (select(Method, Submission, Score).join(Submission, Submission.method_id == Method.id)
+         .join(Score, Score.submission_id == Submission.id)
+         .where(Submission.benchmark_id == bench.id, Submission.track == track,
+                Method.track == track, Score.state == State.scored,
+                Score.evaluator_version == EVALUATOR_VERSION, Score.protocol == PROTOCOL,
+                Score.benchmark_hash == bench.benchmark_hash,
+                Method.is_public.is_(True) | Method.is_baseline.is_(True))
+         .order_by(Submission.id.desc()))
+    latest: dict[int, dict[str, Any]] = {}
+    for method, sub, score in session.execute(q).all():
+        latest.setdefault(method.id, _row(method, sub, score))
+    key, higher = RANKING[track]
+    return {"benchmark": bench.name, "benchmark_hash": bench.benchmark_hash,
+            "benchmark_version": bench.version, "track": track, "protocol": PROTOCOL,
+            "evaluator_version": EVALUATOR_VERSION, "ranking_key": key,
+            "higher_is_better": higher, "rows": rank(list(latest.values()), key, higher)}
+
+
+def rank(rows: list[dict[str, Any]], key: str, higher: bool) -> list[dict[str, Any]]:
+    """Rank on the 2-decimal value; ties share a rank; then fewer points, then name (B5)."""
+    def shown(r: dict[str, Any]) -> float | None:
+        v = r.get(key)
+        return None if v is None else round(float(v), 2)
+
+    def sort_key(r: dict[str, Any]) -> tuple[Any, ...]:
+        v = shown(r)
+        missing = v is None
+        val = 0.0 if v is None else (-v if higher else v)
+        return (missing, val, r.get("n_points") or 0.0, r["method"])
+
+    out = sorted(rows, key=sort_key)
+    for i, r in enumerate(out):
+        prev = out[i - 1] if i else None
+        r["rank"] = prev["rank"] if prev is not None and shown(prev) == shown(r) else i + 1
+    return out
+
+
+def to_csv(data: dict[str, Any]) -> str:
+    classes = sorted({c for r in data["rows"] for c in r["per_class"]})
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["rank", "method", "is_baseline", "headline", "kappa", "n_points", *classes,
+                "evaluator_version", "date"])
+    for r in data["rows"]:
+        w.writerow([r["rank"], r["method"], r["is_baseline"], r["headline"], r["kappa"],
+                    r["n_points"], *(r["per_class"].get(c) for c in classes),
+                    r["evaluator_version"], r["date"]])
+    return buf.getvalue()

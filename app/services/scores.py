@@ -1,0 +1,131 @@
+"""Score state transitions, all conditional UPDATEs (platform.md L1-L5, S4).
+
+Each write names the state and attempt it expects, so a duplicate message, a stale attempt
+or a worker presumed dead changes nothing.  The worker tasks are thin wrappers over these.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import timedelta
+from typing import Any
+
+from sqlalchemy import delete, select, update
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.models import Score, ShapeScore, State, utcnow
+from app.services import dispatch
+
+
+def _cond(score_id: int, attempt: int, state: State) -> Any:
+    return (Score.id == score_id) & (Score.attempt == attempt) & (Score.state == state)
+
+
+def claim(session: Session, score_id: int, attempt: int, evaluator_version: str,
+          protocol: str) -> bool:
+    """queued -> running for this exact attempt and this worker's versions (L1, V1)."""
+    now = utcnow()
+    res = session.execute(
+        update(Score).where(_cond(score_id, attempt, State.queued),
+                            Score.evaluator_version == evaluator_version,
+                            Score.protocol == protocol)
+        .values(state=State.running, started_at=now, heartbeat_at=now, error=None))
+    return res.rowcount == 1  # type: ignore[attr-defined]
+
+
+def heartbeat(session: Session, score_id: int, attempt: int) -> bool:
+    res = session.execute(update(Score).where(_cond(score_id, attempt, State.running))
+                          .values(heartbeat_at=utcnow()))
+    return res.rowcount == 1  # type: ignore[attr-defined]
+
+
+def _summary(result: dict[str, Any]) -> dict[str, Any]:
+    s = result.get("summary", {})
+    return {"headline": s.get("headline"), "kappa": s.get("kappa"),
+            "mean_n_features": s.get("mean_n_features")}
+
+
+def finish(session: Session, score_id: int, attempt: int, result: dict[str, Any]) -> bool:
+    """running -> scored with the result and per-shape rows, in the caller's transaction (L2)."""
+    res = session.execute(
+        update(Score).where(_cond(score_id, attempt, State.running))
+        .values(state=State.scored, result=result, finished_at=utcnow(), error=None,
+                traceback=None, **_summary(result)))
+    if res.rowcount != 1:  # type: ignore[attr-defined]
+        return False
+    session.execute(delete(ShapeScore).where(ShapeScore.score_id == score_id))
+    session.add_all(ShapeScore(score_id=score_id, shape_id=r["shape"], cls=r["class"],
+                               strength=r["strength"],
+                               n_features=r.get("n_features", r.get("n_regions")),
+                               repeatability=r.get("repeatability"), kappa=r.get("kappa"))
+                    for r in result.get("per_shape", []))
+    return True
+
+
+def fail(session: Session, score_id: int, attempt: int, error: str,
+         traceback: str | None = None, from_state: State = State.running) -> bool:
+    res = session.execute(update(Score).where(_cond(score_id, attempt, from_state))
+                          .values(state=State.failed, error=error, traceback=traceback,
+                                  finished_at=utcnow()))
+    return res.rowcount == 1  # type: ignore[attr-defined]
+
+
+def requeue(session: Session, settings: Settings, score_id: int, attempt: int,
+            reason: str, from_state: State = State.running) -> str:
+    """Back to queued with attempt + 1 and a backoff, or failed past MAX_ATTEMPTS (L4, L5).
+
+    Returns "requeued", "failed" or "noop" (another writer got there first).
+    """
+    if attempt >= settings.max_attempts:
+        ok = fail(session, score_id, attempt,
+                  f"failed on our side after {attempt} attempts ({reason}); not counted "
+                  "against your quota", from_state=from_state)
+        return "failed" if ok else "noop"
+    res = session.execute(update(Score).where(_cond(score_id, attempt, from_state))
+                          .values(state=State.queued, attempt=attempt + 1,
+                                  enqueued_at=utcnow(), heartbeat_at=None,
+                                  traceback=reason))
+    if res.rowcount != 1:  # type: ignore[attr-defined]
+        return "noop"
+    countdown = settings.retry_backoff_s * 2 ** (attempt - 1)
+    dispatch.enqueue(session, dispatch.score_send(settings, score_id, attempt + 1,
+                                                  countdown=countdown))
+    return "requeued"
+
+
+def cancel(session: Session, score_id: int) -> bool:
+    res = session.execute(update(Score).where(Score.id == score_id,
+                                              Score.state == State.queued)
+                          .values(state=State.cancelled, finished_at=utcnow()))
+    return res.rowcount == 1  # type: ignore[attr-defined]
+
+
+@dataclass
+class ReapReport:
+    requeued: int = 0
+    failed: int = 0
+    resent: int = 0
+
+
+def reap(session: Session, settings: Settings) -> ReapReport:
+    """Requeue stale running rows, resend expired queued ones (L4); the caller commits."""
+    now = utcnow()
+    report = ReapReport()
+    stale = now - timedelta(seconds=4 * settings.heartbeat_s)
+    for sid, attempt in session.execute(
+            select(Score.id, Score.attempt).where(Score.state == State.running,
+                                                  Score.heartbeat_at < stale)).all():
+        outcome = requeue(session, settings, sid, attempt, "worker heartbeat stopped")
+        report.requeued += outcome == "requeued"
+        report.failed += outcome == "failed"
+    expired = now - timedelta(seconds=settings.task_expires_s)
+    for sid, attempt in session.execute(
+            select(Score.id, Score.attempt).where(Score.state == State.queued,
+                                                  Score.enqueued_at < expired)).all():
+        res = session.execute(update(Score).where(_cond(sid, attempt, State.queued))
+                              .values(enqueued_at=now))
+        if res.rowcount == 1:  # type: ignore[attr-defined]
+            dispatch.enqueue(session, dispatch.score_send(settings, sid, attempt))
+            report.resent += 1
+    return report

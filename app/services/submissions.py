@@ -1,0 +1,125 @@
+"""Accepting submissions (L1, A5) and reading them back for their owner (G3c)."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime, time, timedelta
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.config import Settings
+from app.models import ACTIVE_STATES, Benchmark, Method, Role, Score, State, Submission, User
+from app.models import utcnow as _now
+from app.services import benchmarks, dispatch, uploads
+from app.services.errors import Conflict, NotFound, QuotaExceeded, TooLarge
+from app.storage import Storage
+from evaluation.protocol import PROTOCOL
+from evaluation.version import EVALUATOR_VERSION
+
+
+def day_window(now: datetime) -> tuple[datetime, datetime]:
+    start = datetime.combine(now.astimezone(UTC).date(), time(0), tzinfo=UTC)
+    return start, start + timedelta(days=1)
+
+
+def quota(session: Session, settings: Settings, user: User, track: str) -> dict[str, object]:
+    """Used / limit for the UTC day and active work; failed scores are not counted (A5)."""
+    start, end = day_window(_now())
+    used = session.scalar(
+        select(func.count(func.distinct(Submission.id))).join(Score)
+        .where(Submission.user_id == user.id, Submission.track == track,
+               Submission.created_at >= start, Score.state != State.failed)) or 0
+    active = session.scalar(
+        select(func.count(func.distinct(Submission.id))).join(Score)
+        .where(Submission.user_id == user.id, Score.state.in_(ACTIVE_STATES))) or 0
+    return {"track": track, "used": used, "limit": settings.submissions_per_day,
+            "active": active, "max_active": settings.max_active, "resets_at": end.isoformat()}
+
+
+def _charge(session: Session, settings: Settings, user: User, track: str) -> None:
+    if user.role == Role.organiser:
+        return
+    q = quota(session, settings, user, track)
+    if q["used"] >= settings.submissions_per_day:  # type: ignore[operator]
+        raise QuotaExceeded(f"daily limit of {q['limit']} {track} submissions reached; "
+                            f"the next slot opens at {q['resets_at']}", **q)
+    if q["active"] >= settings.max_active:  # type: ignore[operator]
+        raise QuotaExceeded(f"{q['active']} submissions are still queued or running "
+                            f"(limit {q['max_active']})", **q)
+
+
+def _method(session: Session, user: User, name: str, track: str, publish: bool) -> Method:
+    m = session.scalar(select(Method).where(Method.name == name, Method.track == track))
+    if m is None:
+        m = Method(owner_id=user.id, name=name, track=track, is_public=publish)
+        session.add(m)
+        session.flush()
+    elif m.owner_id != user.id:
+        raise Conflict(f"method {name!r} on {track} belongs to another user", field="method")
+    elif publish:
+        m.is_public = True
+    return m
+
+
+def create(session: Session, storage: Storage, settings: Settings, user: User,
+           benchmark_name: str, staged: uploads.Staged, method_name: str | None = None,
+           publish: bool = False) -> tuple[Submission, Score]:
+    """Validate, store and queue one staged upload (the caller commits; sends after commit).
+
+    Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge` or
+    :class:`QuotaExceeded`.
+    """
+    bench = benchmarks.active(session, benchmark_name)
+    bundle = uploads.validate(staged, benchmarks.manifest_of(bench))
+    if staged.size > settings.upload_limit(bundle.track):
+        raise TooLarge(f"{bundle.track} uploads are limited to "
+                       f"{settings.upload_limit(bundle.track)} bytes")
+    _charge(session, settings, user, bundle.track)
+    method = _method(session, user, (method_name or bundle.method or "unnamed").strip(),
+                     bundle.track, publish)
+    key = f"submissions/{staged.sha256[:2]}/{uuid.uuid4().hex}.zip"
+    sub = Submission(user_id=user.id, method_id=method.id, benchmark_id=bench.id,
+                     track=bundle.track, size=staged.size, sha256=staged.sha256,
+                     storage_key=key)
+    session.add(sub)
+    session.flush()
+    score = new_score(session, settings, sub, bench)
+    storage.put_file("uploads", key, staged.path)  # before commit: a row never lacks its file
+    return sub, score
+
+
+def new_score(session: Session, settings: Settings, sub: Submission, bench: Benchmark,
+              queue: str = dispatch.QUEUE_SCORE) -> Score:
+    score = Score(submission_id=sub.id, state=State.queued, attempt=1,
+                  evaluator_version=EVALUATOR_VERSION, protocol=PROTOCOL,
+                  benchmark_hash=bench.benchmark_hash, enqueued_at=_now())
+    session.add(score)
+    session.flush()
+    dispatch.enqueue(session, dispatch.score_send(settings, score.id, score.attempt,
+                                                  queue=queue))
+    return score
+
+
+def for_user(session: Session, user: User, submission_id: int) -> Submission:
+    """The submission if ``user`` may see it; otherwise 404, never 403 (G3c)."""
+    sub = session.get(Submission, submission_id)
+    if sub is None or (sub.user_id != user.id and user.role != Role.organiser):
+        raise NotFound(f"no submission {submission_id}")
+    return sub
+
+
+def current_score(session: Session, sub: Submission) -> Score | None:
+    return session.scalar(select(Score).where(Score.submission_id == sub.id)
+                          .order_by(Score.id.desc()).limit(1))
+
+
+def cancel(session: Session, user: User, submission_id: int) -> Score:
+    from app.services.scores import cancel as cancel_score
+
+    sub = for_user(session, user, submission_id)
+    score = current_score(session, sub)
+    if score is None or not cancel_score(session, score.id):
+        raise Conflict("only queued submissions can be cancelled")
+    session.refresh(score)
+    return score

@@ -1,0 +1,60 @@
+"""Streaming an upload to a staging file (U1) and validating it before queueing (U4)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+from app.services.errors import InvalidSubmission, TooLarge
+from evaluation.io.benchmark import Manifest
+from evaluation.io.formats import Bundle, read_bundle
+
+MAX_REPORTED = 1000
+
+
+@dataclass(frozen=True)
+class Staged:
+    path: Path
+    size: int
+    sha256: str
+
+    def discard(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**20) -> Staged:
+    """Copy ``stream`` to a staging file in chunks of ``chunk`` bytes, hashing on the way.
+
+    Raises :class:`TooLarge` (and deletes the partial file) once ``limit`` is passed.
+    """
+    staging_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=staging_dir, suffix=".zip")
+    h = hashlib.sha256()
+    size = 0
+    try:
+        with os.fdopen(fd, "wb") as out:
+            while data := stream.read(chunk):
+                size += len(data)
+                if size > limit:
+                    raise TooLarge(f"the upload exceeds the limit of {limit} bytes", limit=limit)
+                h.update(data)
+                out.write(data)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return Staged(Path(tmp), size, h.hexdigest())
+
+
+def validate(staged: Staged, manifest: Manifest) -> Bundle:
+    """The ``featbench validate`` check on the public manifest; raises the located report."""
+    bundle = read_bundle(staged.path, manifest)
+    errors = bundle.errors
+    if errors:
+        raise InvalidSubmission(
+            f"the submission is invalid: {len(errors)} problem(s)",
+            problems=[p.to_dict() for p in errors[:MAX_REPORTED]], total=len(errors))
+    return bundle

@@ -1,0 +1,63 @@
+"""Accounts and API tokens (A1, A3)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.auth import hash_password, new_token, token_digest, verify_password
+from app.models import ApiToken, Role, User, utcnow
+from app.services.errors import Conflict, ServiceError, Unauthorized
+
+
+def normalise_email(email: str) -> str:
+    email = email.strip().lower()
+    if "@" not in email or len(email) > 320:
+        raise ServiceError("not a valid email address", field="email")
+    return email
+
+
+def create_user(session: Session, email: str, password: str, name: str,
+                role: Role = Role.participant) -> User:
+    email = normalise_email(email)
+    if len(password) < 8:
+        raise ServiceError("the password needs at least 8 characters", field="password")
+    if session.scalar(select(User).where(User.email == email)) is not None:
+        raise Conflict("an account with this email exists", field="email")
+    user = User(email=email, password_hash=hash_password(password), name=name.strip(),
+                role=role)
+    session.add(user)
+    session.flush()
+    return user
+
+
+def authenticate(session: Session, email: str, password: str) -> User:
+    user = session.scalar(select(User).where(User.email == normalise_email(email)))
+    ok, rehashed = verify_password(user.password_hash, password) if user else (False, None)
+    if not ok or user is None:
+        raise Unauthorized("wrong email or password")
+    if rehashed:
+        user.password_hash = rehashed
+    return user
+
+
+def issue_token(session: Session, user: User, scope: str = "read,submit",
+                expires_at: datetime | None = None) -> str:
+    token, digest = new_token()
+    session.add(ApiToken(user_id=user.id, token_sha256=digest, scope=scope,
+                         expires_at=expires_at))
+    session.flush()
+    return token
+
+
+def user_for_token(session: Session, token: str) -> User:
+    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
+    if row is None or row.revoked_at is not None:
+        raise Unauthorized("unknown or revoked API token")
+    now = utcnow()
+    if row.expires_at is not None and row.expires_at <= now:
+        raise Unauthorized("this API token has expired")
+    row.last_used_at = now
+    return row.user

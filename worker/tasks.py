@@ -1,0 +1,224 @@
+"""The worker's tasks: ``featbench.score`` and ``featbench.reap`` (platform.md L1-L5).
+
+Thin: the state transitions live in :mod:`app.services.scores`; this module adds the
+benchmark cache, the heartbeat thread and the mapping of every exception to a state.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import threading
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import kombu.exceptions
+import sqlalchemy.exc
+from billiard.exceptions import SoftTimeLimitExceeded
+from celery import Celery
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings
+from app.db import make_engine, make_session_factory
+from app.models import Benchmark, Score, Submission
+from app.services import dispatch, scores
+from app.storage import Storage, StorageError, make_storage
+from evaluation.errors import InvalidInput
+from evaluation.geometry.geodesics import GeodesicSolver
+from evaluation.io.benchmark import MANIFEST, BenchmarkDir
+from evaluation.io.formats import read_bundle
+from evaluation.protocol import PROTOCOL
+from evaluation.version import EVALUATOR_VERSION
+
+log = logging.getLogger("featbench.worker")
+
+#: Retried (attempt + 1, never charged): infrastructure, lost time, lost memory (L5).
+INFRASTRUCTURE = (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError,
+                  StorageError, kombu.exceptions.OperationalError, ConnectionError,
+                  SoftTimeLimitExceeded, MemoryError)
+
+
+class Infrastructure(Exception):
+    """Raised by the scoring path for a failure on our side."""
+
+
+@dataclass
+class Context:
+    """Per-process state, created lazily after the prefork fork."""
+
+    settings: Settings
+    _factory: sessionmaker[Session] | None = None
+    _storage: Storage | None = None
+    sender: dispatch.Sender | None = None
+    #: benchmark_hash -> (BenchmarkDir, solver cache by null id) (S3, conventions §3.6).
+    benchmarks: dict[str, tuple[BenchmarkDir, dict[str, GeodesicSolver]]] = field(
+        default_factory=dict)
+
+    @property
+    def factory(self) -> sessionmaker[Session]:
+        if self._factory is None:
+            self._factory = make_session_factory(make_engine(self.settings))
+        return self._factory
+
+    @property
+    def storage(self) -> Storage:
+        if self._storage is None:
+            self._storage = make_storage(self.settings.storage_url)
+        return self._storage
+
+    def session(self) -> Session:
+        s = self.factory()
+        assert self.sender is not None
+        return dispatch.bind(s, self.sender)
+
+    def benchmark(self, bench: Benchmark) -> tuple[BenchmarkDir, dict[str, GeodesicSolver]]:
+        hit = self.benchmarks.get(bench.benchmark_hash)
+        if hit is None:
+            hit = (BenchmarkDir(materialise(self.storage, bench, self.settings.cache_dir)), {})
+            self.benchmarks[bench.benchmark_hash] = hit
+        return hit
+
+
+def materialise(storage: Storage, bench: Benchmark, cache_dir: Path) -> Path:
+    """The full benchmark directory (with ground truth) in the worker's local cache."""
+    target = cache_dir / bench.benchmark_hash
+    if (target / MANIFEST).is_file():
+        return target
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=cache_dir, prefix=".build-"))
+    try:
+        storage.get_file("private", f"{bench.private_key}/{MANIFEST}", tmp / MANIFEST)
+        for s in bench.manifest["shapes"]:
+            sid = s["id"]
+            storage.get_file("public", f"{bench.public_key}/shapes/{sid}.off",
+                             tmp / "shapes" / f"{sid}.off")
+            if s["class"] != "null":
+                storage.get_file("private", f"{bench.private_key}/groundtruth/{sid}.npz",
+                                 tmp / "groundtruth" / f"{sid}.npz")
+        try:
+            tmp.rename(target)
+        except OSError:  # another process finished first
+            if not (target / MANIFEST).is_file():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+@contextmanager
+def heartbeating(ctx: Context, score_id: int, attempt: int) -> Iterator[None]:
+    """Update heartbeat_at every HEARTBEAT_S while the body runs (L3)."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(ctx.settings.heartbeat_s):
+            try:
+                with ctx.session() as s:
+                    scores.heartbeat(s, score_id, attempt)
+                    s.commit()
+            except Exception:  # a missed beat is recovered by the next one or the reaper
+                log.exception("heartbeat failed for score %s", score_id)
+
+    t = threading.Thread(target=beat, name=f"heartbeat-{score_id}", daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join(timeout=5)
+
+
+def compute(ctx: Context, score_id: int) -> dict[str, Any]:
+    """Evaluate one score's submission (no state changes)."""
+    from evaluation.evaluate import evaluate
+
+    with ctx.session() as s:
+        score = s.get(Score, score_id)
+        assert score is not None
+        sub = s.get(Submission, score.submission_id)
+        assert sub is not None
+        bench_row = sub.benchmark
+        key = sub.storage_key
+        s.expunge_all()
+    if key is None:
+        raise InvalidInput([])  # raw file deleted: not rescorable
+    bench, solvers = ctx.benchmark(bench_row)
+    with tempfile.TemporaryDirectory(dir=ctx.settings.staging_dir) as tmp:
+        path = ctx.storage.get_file("uploads", key, Path(tmp) / "submission.zip")
+        bundle = read_bundle(path, bench.manifest)
+        return evaluate(bench, bundle, solvers=solvers, n_jobs=1)
+
+
+def plain_error(exc: BaseException) -> str:
+    """What the participant sees (no hostnames or paths: Codabench #2226)."""
+    if isinstance(exc, InvalidInput):
+        n = len(exc.problems)
+        return (f"the submission is invalid ({n} problem(s)); run featbench validate"
+                if n else "the stored file is no longer available")
+    if isinstance(exc, NotImplementedError):
+        return str(exc) or "this track is not scored by this evaluator version"
+    return "internal error while scoring; the organisers have the details"
+
+
+def run_score(ctx: Context, score_id: int, attempt: int) -> str:
+    """Claim, heartbeat, evaluate, write; every exit is terminal or requeued (L1-L5)."""
+    with ctx.session() as s:
+        claimed = scores.claim(s, score_id, attempt, EVALUATOR_VERSION, PROTOCOL)
+        s.commit()
+    if not claimed:
+        return "noop"
+    try:
+        with heartbeating(ctx, score_id, attempt):
+            result = compute(ctx, score_id)
+        with ctx.session() as s:
+            ok = scores.finish(s, score_id, attempt, result)
+            s.commit()
+        return "scored" if ok else "noop"
+    except INFRASTRUCTURE as exc:
+        log.warning("score %s attempt %s: infrastructure failure: %r", score_id, attempt, exc)
+        with ctx.session() as s:
+            outcome = scores.requeue(s, ctx.settings, score_id, attempt,
+                                     f"{type(exc).__name__}: {exc}")
+            s.commit()
+        return outcome
+    except Exception as exc:
+        log.exception("score %s attempt %s failed", score_id, attempt)
+        with ctx.session() as s:
+            scores.fail(s, score_id, attempt, plain_error(exc), traceback.format_exc())
+            s.commit()
+        return "failed"
+
+
+def run_reap(ctx: Context) -> dict[str, int]:
+    with ctx.session() as s:
+        report = scores.reap(s, ctx.settings)
+        s.commit()
+    return vars(report)
+
+
+def register(app: Celery, settings: Settings) -> Context:
+    ctx = Context(settings)
+
+    def sender(send: dispatch.Send) -> None:
+        dispatch.check(send)
+        app.send_task(send.name, args=list(send.args), queue=send.queue,
+                      expires=send.expires, countdown=send.countdown or None)
+
+    ctx.sender = sender
+
+    @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True)
+    def score(score_id: int, attempt: int) -> str:
+        return run_score(ctx, int(score_id), int(attempt))
+
+    @app.task(name=dispatch.TASK_REAP)
+    def reap() -> dict[str, int]:
+        return run_reap(ctx)
+
+    app.conf.featbench_context = ctx
+    return ctx
