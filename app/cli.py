@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: Modules under app.commands that contribute subcommands, in help order.
-COMMAND_MODULES = ("dataset", "scoring", "demo", "baseline")
+COMMAND_MODULES = ("dataset", "scoring", "demo", "baseline", "service")
 
 
 def build_parser() -> argparse.ArgumentParser:
