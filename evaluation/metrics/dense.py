@@ -1,0 +1,148 @@
+"""Dense descriptor score (protocol.md section 5).
+
+    D(Y) = (1/|V_c(Y)|) sum_{y in V_c(Y)} ||f(y) - g(c(y))|| / mu
+    mu   = mean over (y, x) in V_c(Y) x V_X, x != c(y), of ||f(y) - g(x)||
+
+``mu`` is exact (dense float64 blocks, :mod:`evaluation.metrics.distances`) while
+``|V_c(Y)| |V_X| <= 1e8``; otherwise (flag MU_SAMPLED) it is the mean of M = 1e6 pairs drawn
+by :func:`sample_mu_pairs`, the same for every method, with ``SE = s / sqrt(M)`` and
+``SE(D) ~ D SE / mu``.  Invalid rows (NaN/inf) are excluded from ``mu`` and take the shape's
+largest finite normalised distance in ``D`` (section 4).  Memory is bounded by one block.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from evaluation.metrics.descriptors import MU_SAMPLED, MU_ZERO
+from evaluation.metrics.distances import PairDistances, shared_rng
+from evaluation.types import Correspondence
+
+NAME = "mean_distance"
+HIGHER_IS_BETTER = False
+UNIT = "normalised distance"
+
+#: Exact mu while |V_c(Y)| |V_X| is at most this; else M sampled pairs.
+EXACT_PAIR_LIMIT = 10**8
+MU_SAMPLES = 10**6
+NO_CORR = "NO_CORR"  # no vertex of Y has ground truth
+
+
+def sample_mu_pairs(benchmark: str, shape_id: str, y_to_x: npt.ArrayLike, n_x: int,
+                    size: int = MU_SAMPLES) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """The shared mu sample of a shape: ``size`` pairs (y, x), x != c(y).
+
+    Draws, from ``Generator(PCG64(seed_for(benchmark, shape_id, "mu")))``:
+    ``i = integers(0, |V_c|, size)`` (positions in the increasing list of V_c(Y)), then
+    ``x = integers(0, n_x, size)``; then, while some pairs have ``x == c(y)``, those pairs
+    are redrawn in order (their ``i`` for all of them, then their ``x``).
+
+    Returns
+    -------
+    y, x : (size,) int64
+        Vertex of Y and null vertex of each pair.
+    """
+    y_to_x = np.asarray(y_to_x, dtype=np.int64)
+    vc = np.flatnonzero(y_to_x >= 0)
+    rng = shared_rng(benchmark, shape_id, "mu")
+    i = rng.integers(0, len(vc), size=size, dtype=np.int64)
+    x = rng.integers(0, n_x, size=size, dtype=np.int64)
+    bad = np.flatnonzero(y_to_x[vc[i]] == x)
+    while len(bad):
+        i[bad] = rng.integers(0, len(vc), size=len(bad), dtype=np.int64)
+        x[bad] = rng.integers(0, n_x, size=len(bad), dtype=np.int64)
+        bad = bad[y_to_x[vc[i[bad]]] == x[bad]]
+    return vc[i], x
+
+
+def _exact_mu(pd: PairDistances, targets: npt.NDArray[np.int64]) -> tuple[float, int, float]:
+    """(sum over valid pairs x != c(y), count, max finite e), streaming row blocks."""
+    sums: list[float] = []
+    top = 0.0
+    step = pd.block_rows()
+    rows = np.arange(pd.n)
+    for r0 in range(0, pd.n, step):
+        r1 = min(pd.n, r0 + step)
+        e = pd.block(r0, r1)  # invalid entries are 0
+        top = max(top, float(e.max()))
+        e[rows[r0:r1] - r0, targets[r0:r1]] = 0.0
+        sums.append(float(e.sum()))
+    n_fv, n_gv = pd.row_norms_valid()
+    both = pd.f_valid & pd.g_valid[targets]
+    return math.fsum(sums), n_fv * n_gv - int(both.sum()), top
+
+
+def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
+                   benchmark: str = "", shape_id: str = "",
+                   exact_limit: int = EXACT_PAIR_LIMIT,
+                   n_samples: int = MU_SAMPLES) -> dict[str, Any]:
+    """Per-shape dense descriptor record.
+
+    Parameters
+    ----------
+    f : (n_Y, D) float
+        One row per vertex of Y.
+    g : (n_X, D) float
+        One row per null vertex.
+    corr : Correspondence
+    benchmark, shape_id : str
+        Seed of the shared mu sample.
+    exact_limit : int
+        Largest ``|V_c(Y)| |V_X|`` scored with the exact mu.
+    n_samples : int
+        M of the sampled mu.
+
+    Returns
+    -------
+    dict
+        ``mean_distance`` (D), ``mu``, ``mu_se`` and ``mean_distance_se`` (sampled mu only,
+        else 0), ``n_vertices``, ``n_with_gt``, ``n_invalid``, ``n_invalid_null``,
+        ``n_mu_pairs`` and ``flags``.
+    """
+    f = np.asarray(f)
+    g = np.asarray(g)
+    if f.ndim != 2 or f.shape[0] != corr.n_y:
+        raise ValueError(f"f must be (n_Y={corr.n_y}, D), got {f.shape}")
+    if g.ndim != 2 or g.shape[0] != corr.n_x:
+        raise ValueError(f"g must be (n_X={corr.n_x}, D), got {g.shape}")
+    vc = np.flatnonzero(corr.has_gt)
+    targets = corr.y_to_x[vc]
+    nan = float("nan")
+    rec: dict[str, Any] = {"n_vertices": corr.n_y, "n_with_gt": int(len(vc)), "flags": []}
+    if not len(vc):
+        rec.update(mean_distance=nan, mu=nan, mu_se=nan, mean_distance_se=nan, n_invalid=0,
+                   n_invalid_null=0, n_mu_pairs=0)
+        rec["flags"].append(NO_CORR)
+        return rec
+    pd = PairDistances(f[vc], g)
+    e_corr = pd.pairs(np.arange(len(vc)), targets)
+    if len(vc) * corr.n_x <= exact_limit:
+        total, count, top = _exact_mu(pd, targets)
+        se = 0.0
+    else:
+        ys, xs = sample_mu_pairs(benchmark, shape_id, corr.y_to_x, corr.n_x, n_samples)
+        pos = np.searchsorted(vc, ys)  # row of each sampled y in f[vc]
+        e = pd.pairs(pos, xs)
+        fin = e[np.isfinite(e)]
+        total, count = math.fsum(fin.tolist()), int(len(fin))
+        top = float(fin.max()) if count else 0.0
+        se = float(fin.std(ddof=1)) / math.sqrt(count) if count > 1 else nan
+        rec["flags"].append(MU_SAMPLED)
+    fin_corr = e_corr[np.isfinite(e_corr)]
+    if len(fin_corr):
+        top = max(top, float(fin_corr.max()))
+    mu = total / count if count else nan
+    if mu > 0:
+        mean_d = float(np.where(np.isfinite(e_corr), e_corr, top).mean() / mu)
+        se_d = mean_d * se / mu
+    else:
+        mean_d = se_d = nan
+        rec["flags"].append(MU_ZERO)
+    rec.update(mean_distance=mean_d, mu=mu / pd.scale, mu_se=se / pd.scale,
+               mean_distance_se=se_d, n_invalid=int(np.count_nonzero(~pd.f_valid)),
+               n_invalid_null=int(np.count_nonzero(~pd.g_valid)), n_mu_pairs=int(count))
+    return rec
