@@ -26,6 +26,7 @@ def _run(null: NullContext, cls: str, k: int):
     return result, values
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("cls", "k"), [("view", 2), ("rasterize", 3), ("topology", 1),
                                         ("isometry", 1)])
 def test_builtin_passes_builder_qa(human: NullContext, cls: str, k: int) -> None:

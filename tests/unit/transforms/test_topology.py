@@ -59,6 +59,16 @@ def test_touching_spheres_are_welded_into_one_piece() -> None:
     assert np.abs(r.shape.vertices[welded, 0]).max() < 1.5  # only at the contact
 
 
+def test_deterministic() -> None:
+    null = NullContext(_two_spheres(gap=0.5), "pair.null.0")
+    a = topo.transform(null, 5, np.random.default_rng(0))
+    b = topo.transform(null, 5, np.random.default_rng(1))  # the class draws nothing
+    assert a.shape.vertices.tobytes() == b.shape.vertices.tobytes()
+    np.testing.assert_array_equal(a.shape.faces, b.shape.faces)
+    np.testing.assert_array_equal(a.x_to_y, b.x_to_y)
+    np.testing.assert_array_equal(a.extras["weld_group"], b.extras["weld_group"])
+
+
 def test_nothing_to_weld_is_the_identity() -> None:
     null = NullContext(_two_spheres(gap=8.0), "pair.null.0")
     r = topo.transform(null, 1, np.random.default_rng(0))

@@ -41,6 +41,7 @@ def _check_subset(null: NullContext, r) -> None:
     assert all(tuple(f) in null_faces for f in mapped[:: max(1, len(mapped) // 2000)])
 
 
+@pytest.mark.slow
 def test_builtin_kept_area_table(human: NullContext, human_views) -> None:
     kept = [human_views[k].qa["kept_area_fraction"] for k in range(1, 6)]
     for k, got in zip(range(1, 6), kept, strict=True):
@@ -49,12 +50,14 @@ def test_builtin_kept_area_table(human: NullContext, human_views) -> None:
     assert all(a >= b for a, b in zip(kept, kept[1:], strict=False)), kept
 
 
+@pytest.mark.slow
 def test_builtin_subset_invariants(human: NullContext, human_views) -> None:
     for k in range(1, 6):
         _check_subset(human, human_views[k])
         assert human_views[k].params["cameras"] == view.CAMERAS[k][0]
 
 
+@pytest.mark.slow
 def test_deterministic(human: NullContext, human_views) -> None:
     # one camera keeps this cheap; the other strengths share the code path
     r = view.transform(human, 5, shape_rng(seed_entropy(0, "view", 5, human.null_id, 0)))
