@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     database_url: str = ""  # default: sqlite under HOME
     broker_url: str = ""  # default: kombu SQLAlchemy transport on sqlite under HOME
     storage_url: str = ""  # default: HOME/storage
+    #: Prefix of every broker key on Redis, so several deployments (or test runs) can share
+    #: one server.
+    broker_prefix: str = ""
     #: An HTTP endpoint for S3-compatible storage (only with ``s3://`` URLs).
     storage_endpoint: str = ""
 

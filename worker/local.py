@@ -21,6 +21,7 @@ def settings_env(settings: Settings) -> dict[str, str]:
             "FEATBENCH_DATABASE_URL": settings.database_url,
             "FEATBENCH_BROKER_URL": settings.broker_url,
             "FEATBENCH_STORAGE_URL": settings.storage_url,
+            "FEATBENCH_BROKER_PREFIX": settings.broker_prefix,
             "FEATBENCH_HEARTBEAT_S": str(settings.heartbeat_s),
             "FEATBENCH_MAX_ATTEMPTS": str(settings.max_attempts),
             "FEATBENCH_TASK_TIME_LIMIT": str(settings.task_time_limit),

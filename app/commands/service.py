@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -120,6 +121,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
     proc = None
     if settings.embedded_worker and not args.no_worker:
         proc = local.start(settings)
+
+    def _exit(signum: int, _frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    # uvicorn re-raises SIGINT/SIGTERM after its shutdown: exit through ``finally`` so the
+    # embedded worker is stopped too.
+    signal.signal(signal.SIGTERM, _exit)
+    signal.signal(signal.SIGINT, _exit)
     try:
         uvicorn.run(create_app(settings), host=args.host, port=args.port)
     finally:

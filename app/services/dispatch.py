@@ -44,7 +44,10 @@ Sender = Callable[[Send], None]
 def broker_transport_options(settings: Settings) -> dict[str, Any]:
     """Shared by the web client and the worker (L6: visibility timeout above the hard limit)."""
     if settings.broker_is_redis:
-        return {"visibility_timeout": settings.visibility_timeout}
+        opts: dict[str, Any] = {"visibility_timeout": settings.visibility_timeout}
+        if settings.broker_prefix:
+            opts["global_keyprefix"] = settings.broker_prefix
+        return opts
     # kombu's SQLAlchemy transport passes its options to create_engine (nothing else).
     if settings.broker_url.startswith("sqla+sqlite"):
         return {"connect_args": {"timeout": 30}}
