@@ -61,6 +61,18 @@ def candidate_pairs(shape: Shape, eps: float, g_sep: float) -> npt.NDArray[np.in
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
+def _as_pairs(pairs: object, n: int) -> npt.NDArray[np.int64]:
+    """Check ``pairs`` is a (P, 2) integer array of vertex indices in [0, n)."""
+    arr = np.asarray(pairs)
+    if arr.ndim != 2 or arr.shape[1] != 2 or (arr.size and not np.issubdtype(arr.dtype,
+                                                                            np.integer)):
+        raise ValueError(f"pairs must be a (P, 2) integer array, got {arr.shape} {arr.dtype}")
+    arr = arr.astype(np.int64, copy=False)
+    if arr.size and (arr.min() < 0 or arr.max() >= n):
+        raise ValueError(f"pairs must index [0, {n}), got [{arr.min()}, {arr.max()}]")
+    return arr
+
+
 def joined_within(shape: Shape, pairs: npt.NDArray[np.int64],
                   g_sep: float) -> npt.NDArray[np.bool_]:
     """(P,) bool: edge-graph distance of each pair ≤ ``g_sep`` (exactly that decision).
@@ -74,6 +86,9 @@ def joined_within(shape: Shape, pairs: npt.NDArray[np.int64],
     """
     from scipy.sparse.csgraph import dijkstra
 
+    pairs = _as_pairs(pairs, shape.n_vertices)
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=bool)
     g = common.edge_graph(shape)
     cand, loc = np.unique(pairs, return_inverse=True)
     loc = loc.reshape(pairs.shape)
@@ -124,6 +139,7 @@ def weld(shape: Shape, pairs: npt.NDArray[np.int64]
         ``weld_group`` (n_Y,) int64 and counts.
     """
     n = shape.n_vertices
+    pairs = _as_pairs(pairs, n)
     adj = sp.coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
                         shape=(n, n))
     _, label = connected_components(adj, directed=False)

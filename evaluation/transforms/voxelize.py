@@ -74,6 +74,11 @@ def occupancy(shape: Shape, lo: npt.NDArray[np.float64], voxel: float,
     """
     import igl
 
+    lo = np.asarray(lo, dtype=np.float64)
+    if lo.shape != (3,) or len(dims) != 3 or min(dims) < 2 or not voxel > 0:
+        raise ValueError(f"occupancy needs lo (3,), voxel > 0 and 3 dims >= 2, got "
+                         f"{lo.shape}, {voxel}, {dims}")
+
     def fwn(index: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         q = np.ascontiguousarray(grid_points(lo, voxel, dims, index))
         return np.asarray(igl.fast_winding_number(shape.vertices, shape.faces, q))

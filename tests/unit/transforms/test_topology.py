@@ -125,3 +125,11 @@ def test_builtin_welds_fingers() -> None:
 def test_invalid_strength() -> None:
     with pytest.raises(ValueError, match="strength"):
         topo.transform(NullContext(_two_spheres(1.0), "p.null.0"), 0, np.random.default_rng(0))
+
+
+def test_pair_contract() -> None:
+    s = _two_spheres(1.0)
+    with pytest.raises(ValueError, match=r"\(P, 2\)"):
+        topo.joined_within(s, np.zeros((3, 3), dtype=np.int64), 1.0)
+    with pytest.raises(ValueError, match="must index"):
+        topo.weld(s, np.array([[0, s.n_vertices]]))
