@@ -5,6 +5,8 @@ A bundle is a zip (or a directory with the same files)::
     manifest.json          {"track": T, "method": "name", "index_base": 0}
     <shape_id>.pts         point tracks: vertex indices, whitespace separated
     <shape_id>.regions     region tracks: one region per line, its vertex indices
+    <shape_id>.desc.npy    description tracks: one float row per point/region in file order,
+                           or per vertex (dense); ``.desc.txt`` (one row per line) also read
 
 Every problem is reported at once, located by shape id, file, line and column
 (:class:`~evaluation.errors.Problem`).  Errors make a bundle unscorable; warnings (duplicates,
@@ -29,11 +31,14 @@ from typing import Any
 import numpy as np
 
 from evaluation.errors import Problem
+from evaluation.io import descriptor_files as D
 from evaluation.io.benchmark import Manifest
 from evaluation.metrics.regions import dedupe_regions
 from evaluation.metrics.repeatability import dedupe
 from evaluation.protocol import TRACKS
 from evaluation.types import IndexArray
+
+DESCRIPTION_TRACKS = ("point-description", "region-description", "dense-description")
 
 MANIFEST_NAME = "manifest.json"
 #: File suffix holding each track's detections.
@@ -69,6 +74,11 @@ class Bundle:
     regions : dict of shape id -> list of (k_i,) int64
         Deduplicated regions.
     n_duplicates : dict of shape id -> int
+    descriptors : dict of shape id -> (k, D) float32 or float64
+        Description tracks: one row per deduplicated point/region (the first occurrence's
+        row), or per vertex (dense); rows may hold NaN/inf (scored as failures).
+    n_invalid_rows : dict of shape id -> int
+        Descriptor rows with NaN or inf, after deduplication.
     problems : list of Problem
         Everything found (warnings only when the bundle was accepted).
     """
@@ -79,6 +89,8 @@ class Bundle:
     points: dict[str, IndexArray] = field(default_factory=dict)
     regions: dict[str, list[IndexArray]] = field(default_factory=dict)
     n_duplicates: dict[str, int] = field(default_factory=dict)
+    descriptors: dict[str, np.ndarray] = field(default_factory=dict)
+    n_invalid_rows: dict[str, int] = field(default_factory=dict)
     problems: list[Problem] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -329,6 +341,8 @@ def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
         if name != MANIFEST_NAME and name not in expected and not _is_descriptor_file(name):
             problems.append(Problem("UNKNOWN_FILE", "not a file of this track and benchmark "
                                     "(ignored)", severity="warning", file=name))
+    #: shape id -> (rows the descriptor file must have, rows kept after deduplication)
+    rows: dict[str, tuple[int, IndexArray | None]] = {}
     for fname, entry in expected.items():
         if fname not in src.names:
             problems.append(Problem("MISSING_SHAPE", f"no {suffix} file for shape {entry.id}",
@@ -345,6 +359,8 @@ def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
             continue
         lists = _parse_index_lines(text, fname, entry.id, entry.n_vertices, bundle.index_base,
                                    problems, one_per_line=suffix == ".regions")
+        rows[entry.id] = (_count_rows(text, suffix == ".regions"),
+                          _kept_rows(lists, suffix == ".regions"))
         if suffix == ".pts":
             pts, ndup = dedupe(np.asarray(lists[0], dtype=np.int64))
             bundle.points[entry.id] = pts
@@ -369,6 +385,78 @@ def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
                                     severity="warning", shape_id=entry.id, file=fname))
 
 
+    if track in DESCRIPTION_TRACKS:
+        _read_descriptors(bundle, src, manifest, rows)
+
+
+def _count_rows(text: str, one_per_line: bool) -> int:
+    """Detections in a file as written: tokens (points) or non-empty lines (regions)."""
+    if one_per_line:
+        return len({ln for ln, _, _ in _tokens(text)})
+    return sum(1 for _ in _tokens(text))
+
+
+def _kept_rows(lists: list[list[int]], one_per_line: bool) -> IndexArray:
+    """Positions of the detections kept by deduplication (first occurrences, in order)."""
+    if not one_per_line:
+        _, first = np.unique(np.asarray(lists[0], dtype=np.int64), return_index=True)
+        return np.sort(first).astype(np.int64)
+    seen: set[bytes] = set()
+    keep = []
+    for i, r in enumerate(lists):
+        key = np.unique(np.asarray(r, dtype=np.int64)).tobytes()
+        if key not in seen:
+            seen.add(key)
+            keep.append(i)
+    return np.asarray(keep, dtype=np.int64)
+
+
+def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
+                      rows: dict[str, tuple[int, IndexArray | None]]) -> None:
+    """Read every shape's descriptor file, check rows and widths, drop duplicates' rows."""
+    problems = bundle.problems
+    dense = bundle.track == "dense-description"
+    known = {s.id for s in manifest.shapes}
+    for name in src.names:
+        if _is_descriptor_file(name) and name.rsplit(".", 2)[0] not in known:
+            problems.append(Problem("UNKNOWN_FILE", "descriptor file of no shape of this "
+                                    "benchmark (ignored)", severity="warning", file=name))
+    widths: dict[str, tuple[str, int]] = {}
+    for entry in manifest.shapes:
+        have = [ext for ext in (D.NPY, D.TXT) if f"{entry.id}{ext}" in src.names]
+        if not have:
+            problems.append(Problem("MISSING_DESCRIPTOR", f"no {D.NPY} (or {D.TXT}) file for "
+                                    f"shape {entry.id}", shape_id=entry.id,
+                                    file=f"{entry.id}{D.NPY}"))
+            continue
+        if len(have) > 1:
+            problems.append(Problem("DUPLICATE_DESCRIPTOR", f"both {D.NPY} and {D.TXT} given; "
+                                    "keep one", shape_id=entry.id, file=f"{entry.id}{D.TXT}"))
+            continue
+        fname = f"{entry.id}{have[0]}"
+        if dense:
+            expected, keep = entry.n_vertices, None
+        elif entry.id in rows:
+            expected, keep = rows[entry.id]
+        else:  # its detection file is missing or unreadable (already reported)
+            expected, keep = None, None
+        raw = src.read(fname)
+        if raw is None:
+            continue
+        reader = D.read_npy if have[0] == D.NPY else D.read_txt
+        arr = reader(raw, fname, entry.id, expected, problems)
+        if arr is None:
+            continue
+        if dense and expected is not None and arr.shape[0] != expected:
+            continue
+        widths[entry.id] = (fname, int(arr.shape[1]))
+        if keep is not None:
+            arr = arr[keep]
+        bundle.n_invalid_rows[entry.id] = D.check_rows(arr, fname, entry.id, problems)
+        bundle.descriptors[entry.id] = arr
+    D.check_widths(widths, problems)
+
+
 def _is_descriptor_file(name: str) -> bool:
     return name.endswith((".desc.npy", ".desc.txt"))
 
@@ -382,7 +470,9 @@ def validate(path: str | os.PathLike[str], manifest: Manifest, *,
 def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
                  points: dict[str, object] | None = None,
                  regions: dict[str, list[object]] | None = None, index_base: int = 0,
-                 extra_manifest: dict[str, Any] | None = None) -> Path:
+                 extra_manifest: dict[str, Any] | None = None,
+                 descriptors: dict[str, object] | None = None,
+                 descriptor_format: str = "npy") -> Path:
     """Write a canonical submission zip from Python arrays (participant helper).
 
     Parameters
@@ -396,6 +486,10 @@ def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
     points : dict of shape id -> (k,) int array, optional
         Point detections (0-based unless ``index_base`` is 1).
     regions : dict of shape id -> list of int arrays, optional
+    descriptors : dict of shape id -> (k, D) float array, optional
+        Description tracks: one row per point/region as written, or per vertex (dense).
+    descriptor_format : {"npy", "txt"}
+        ``<shape_id>.desc.npy`` (dtype kept) or ``.desc.txt`` (``repr`` of each value).
     """
     if track not in TRACKS:
         raise ValueError(f"unknown track {track!r}")
@@ -412,5 +506,16 @@ def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
             lines = [" ".join(map(str, np.asarray(r, dtype=np.int64).ravel().tolist()))
                      for r in regs]
             z.writestr(f"{sid}.regions", "\n".join(lines) + ("\n" if lines else ""))
+        for sid, desc in (descriptors or {}).items():
+            arr = np.asarray(desc)
+            if descriptor_format == "npy":
+                buf = io.BytesIO()
+                np.save(buf, arr, allow_pickle=False)
+                z.writestr(f"{sid}{D.NPY}", buf.getvalue())
+            elif descriptor_format == "txt":
+                text = "\n".join(" ".join(repr(float(v)) for v in row) for row in arr.tolist())
+                z.writestr(f"{sid}{D.TXT}", text + ("\n" if len(arr) else ""))
+            else:
+                raise ValueError(f"unknown descriptor_format {descriptor_format!r}")
     os.replace(tmp, out)
     return out
