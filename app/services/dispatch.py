@@ -88,6 +88,7 @@ def enqueue(session: Session, send: Send) -> None:
     check(send)
     if _SENDER not in session.info:
         raise RuntimeError("session has no sender; call dispatch.bind(session, sender)")
+    session.connection()  # begin the transaction now, so its rollback drops the send
     session.info.setdefault(_PENDING, []).append(send)
 
 

@@ -11,11 +11,25 @@ from __future__ import annotations
 import getpass
 import os
 import uuid
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import sqlalchemy as sa
+
+from app.config import Settings
+from app.migrate import upgrade
+from app.services import dispatch
+from evaluation.io.benchmark import BenchmarkDir
+from evaluation.io.formats import write_bundle
+from tests.conftest import grid_mesh, identity_spec, subset_spec
+
+with warnings.catch_warnings():
+    # Starlette 1.x prefers the httpx2 package for its test client; httpx works the same.
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
 
 PG_BASE = os.environ.get("FEATBENCH_TEST_PG", "")
 
@@ -65,3 +79,106 @@ def sqlite_url(tmp_path: Path) -> str:
 def db_url(request: pytest.FixtureRequest) -> str:
     name = "sqlite_url" if request.param == "sqlite" else "pg_url"
     return str(request.getfixturevalue(name))
+
+
+# --- a migrated service on a tiny benchmark ------------------------------------------------
+
+PASSWORD = "correct horse battery"
+
+
+@pytest.fixture
+def tiny_bench(make_benchmark) -> Path:  # type: ignore[no-untyped-def]
+    """One 21 x 21 grid null, two permuted copies (noise 1, 2) and a cut (holes 1)."""
+    null = grid_mesh(21)
+    r = np.random.default_rng(0)
+    specs = [identity_spec("tiny.null.0", "noise", k, null, r.permutation(null.n_vertices))
+             for k in (1, 2)]
+    specs.append(subset_spec("tiny.null.0", "holes", 1, null,
+                             np.flatnonzero(null.vertices[:, 0] >= 4.0)))
+    return make_benchmark(null, specs, rho=2.0)
+
+
+def oracle_points(bench_dir: Path, fx: np.ndarray) -> dict[str, np.ndarray]:
+    """The perfect detector: the null's points mapped through the ground truth."""
+    b = BenchmarkDir(bench_dir)
+    pts = {"tiny.null.0": fx}
+    for s in b.manifest.shapes:
+        if not s.is_null:
+            y = b.load_ground_truth(s.id).x_to_y[fx]
+            pts[s.id] = y[y >= 0]
+    return pts
+
+
+@pytest.fixture
+def make_submission(tiny_bench: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    """``make_submission(name, seed)``: a valid point-detection zip (random + oracle points)."""
+    def make(name: str = "oracle", seed: int = 0, n: int = 12) -> Path:
+        r = np.random.default_rng(seed)
+        fx = np.sort(r.choice(441, size=n, replace=False))
+        return write_bundle(tmp_path / f"{name}-{seed}.zip", "point-detection", name,
+                            points=oracle_points(tiny_bench, fx))
+
+    return make
+
+
+class Recorder:
+    """A sender that records messages instead of putting them on a broker (API tier)."""
+
+    def __init__(self) -> None:
+        self.sent: list[dispatch.Send] = []
+
+    def __call__(self, s: dispatch.Send) -> None:
+        dispatch.check(s)
+        self.sent.append(s)
+
+
+def service_settings(tmp_path: Path, database_url: str, **kw: object) -> Settings:
+    return Settings(home=tmp_path / "home", database_url=database_url,
+                    build_default_benchmark=False, embedded_worker=False, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def settings(tmp_path: Path, db_url: str) -> Settings:
+    s = service_settings(tmp_path, db_url)
+    upgrade(s.database_url)
+    return s
+
+
+@pytest.fixture
+def registered(settings: Settings, tiny_bench: Path) -> Settings:
+    from app.commands.service import register_dir
+
+    register_dir(settings, tiny_bench)
+    return settings
+
+
+@pytest.fixture
+def recorder() -> Recorder:
+    return Recorder()
+
+
+@pytest.fixture
+def client(registered: Settings, recorder: Recorder) -> Iterator[TestClient]:
+    from app.main import create_app
+
+    app = create_app(registered, sender=recorder)
+    with TestClient(app) as c:
+        yield c
+    app.state.engine.dispose()
+
+
+def signup(client: TestClient, email: str) -> dict[str, str]:
+    """Create an account and return its Authorization header."""
+    r = client.post("/api/v1/users", json={"email": email, "password": PASSWORD, "name": email})
+    assert r.status_code == 201, r.text
+    r = client.post("/api/v1/tokens", json={"email": email, "password": PASSWORD})
+    assert r.status_code == 201, r.text
+    return {"Authorization": f"Bearer {r.json()['token']}"}
+
+
+def upload(client: TestClient, headers: dict[str, str], path: Path, benchmark: str = "tiny",
+           **data: str):  # type: ignore[no-untyped-def]
+    with open(path, "rb") as f:
+        return client.post("/api/v1/submissions", headers=headers,
+                           data={"benchmark": benchmark, **data},
+                           files={"file": (path.name, f, "application/zip")})

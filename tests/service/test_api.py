@@ -1,0 +1,173 @@
+"""REST API v1 on a real database (SQLite and PostgreSQL); the broker is a recording sender.
+
+Lifecycle with a real broker and worker process: test_lifecycle.py.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+
+from app.models import Score, State, Submission
+from app.services import dispatch
+from app.services.leaderboards import rank
+from evaluation.io.formats import write_bundle
+from tests.service.conftest import PASSWORD, Recorder, signup, upload
+
+
+def _count(client: TestClient, model: type) -> int:
+    with client.app.state.session_factory() as s:  # type: ignore[attr-defined]
+        return int(s.scalar(sa.select(sa.func.count()).select_from(model)))
+
+
+def test_health_and_error_shape(client: TestClient) -> None:
+    assert client.get("/api/v1/health").json() == {"status": "ok"}
+    r = client.get("/api/v1/benchmarks/nope")
+    assert r.status_code == 404
+    assert r.json() == {"error": {"code": "not_found", "message": "no benchmark named 'nope'",
+                                  "details": {}}}
+    r = client.get("/api/v1/no-such-route")
+    assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"
+    r = client.post("/api/v1/users", json={"email": "x@y.org"})
+    assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
+
+
+def test_accounts_and_tokens(client: TestClient) -> None:
+    signup(client, "Ada@Example.org")
+    r = client.post("/api/v1/users", json={"email": "ada@example.ORG", "password": PASSWORD})
+    assert r.status_code == 409  # case-insensitive unique (A1)
+    r = client.post("/api/v1/tokens", json={"email": "ada@example.org", "password": "wrong pw"})
+    assert r.status_code == 401 and r.json()["error"]["code"] == "unauthorized"
+    r = client.get("/api/v1/submissions/1", headers={"Authorization": "Bearer not-a-token"})
+    assert r.status_code == 401
+    assert client.get("/api/v1/submissions/1").status_code == 401
+    with client.app.state.session_factory() as s:  # type: ignore[attr-defined]
+        stored = s.scalars(sa.text("select token_sha256 from api_token")).all()
+    assert len(stored) == 1 and len(stored[0]) == 64  # only the digest is kept (A3)
+
+
+def test_benchmarks_public_part(client: TestClient) -> None:
+    [b] = client.get("/api/v1/benchmarks").json()
+    assert (b["name"], b["version"], b["n_shapes"]) == ("tiny", 1, 4)
+    detail = client.get("/api/v1/benchmarks/tiny").json()
+    assert [s["id"] for s in detail["manifest"]["shapes"]][0] == "tiny.null.0"
+    r = client.get("/api/v1/benchmarks/tiny/download")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
+    names = zipfile.ZipFile(io.BytesIO(r.content)).namelist()
+    assert names == ["benchmark.json", "shapes/tiny.holes.1.off", "shapes/tiny.noise.1.off",
+                     "shapes/tiny.noise.2.off", "shapes/tiny.null.0.off"]
+
+
+def test_valid_upload_is_queued_and_sent_after_commit(client: TestClient, recorder: Recorder,
+                                                      make_submission) -> None:
+    h = signup(client, "a@x.org")
+    path = make_submission()
+    r = upload(client, h, path)
+    assert r.status_code == 202, r.text
+    sid = r.json()["id"]
+    assert r.json() == {"id": sid, "status": "queued"}
+    body = client.get(f"/api/v1/submissions/{sid}", headers=h).json()
+    assert (body["status"], body["error"], body["result"]) == ("queued", None, None)
+    assert body["size"] == path.stat().st_size and body["attempt"] == 1
+    [send] = recorder.sent
+    with client.app.state.session_factory() as s:  # type: ignore[attr-defined]
+        score = s.scalar(sa.select(Score))
+        sub = s.get(Submission, sid)
+    assert send.name == dispatch.TASK_SCORE and send.args == (score.id, 1)
+    assert send.queue == "score" and send.expires == 6 * 3600
+    storage = client.app.state.storage  # type: ignore[attr-defined]
+    with storage.open("uploads", sub.storage_key) as f:
+        assert f.read() == path.read_bytes()
+
+
+def test_invalid_upload_422_nothing_stored_no_quota(client: TestClient, recorder: Recorder,
+                                                    tmp_path: Path, make_submission) -> None:
+    h = signup(client, "a@x.org")
+    bad = write_bundle(tmp_path / "bad.zip", "point-detection", "m",
+                       points={"tiny.null.0": [5, 99999]})
+    r = upload(client, h, bad)
+    assert r.status_code == 422
+    err = r.json()["error"]
+    assert err["code"] == "invalid_submission" and err["details"]["total"] == 4
+    first = err["details"]["problems"][0]
+    assert (first["code"], first["shape_id"], first["file"], first["line"]) == (
+        "INDEX_OUT_OF_RANGE", "tiny.null.0", "tiny.null.0.pts", 2)
+    assert _count(client, Submission) == 0 and _count(client, Score) == 0
+    assert recorder.sent == []
+    storage = client.app.state.storage  # type: ignore[attr-defined]
+    assert list(storage.list("uploads")) == []
+    assert list((client.app.state.settings.staging_dir).iterdir()) == []  # type: ignore[attr-defined]
+    q = client.get("/api/v1/me/quota", headers=h).json()
+    assert (q["used"], q["limit"], q["active"]) == (0, 5, 0)
+
+
+def test_quota_counts_accepted_and_refunds_failed(client: TestClient, make_submission) -> None:
+    h = signup(client, "a@x.org")
+    settings = client.app.state.settings  # type: ignore[attr-defined]
+    settings.max_active = 1
+    assert upload(client, h, make_submission(seed=1)).status_code == 202
+    r = upload(client, h, make_submission(seed=2))
+    assert r.status_code == 429 and r.json()["error"]["details"]["active"] == 1
+    with client.app.state.session_factory() as s:  # type: ignore[attr-defined]
+        s.execute(sa.update(Score).values(state=State.failed))
+        s.commit()
+    q = client.get("/api/v1/me/quota", headers=h).json()
+    assert (q["used"], q["active"]) == (0, 0) and q["resets_at"].endswith("T00:00:00+00:00")
+    assert upload(client, h, make_submission(seed=2)).status_code == 202
+
+
+def test_other_users_get_404(client: TestClient, make_submission) -> None:
+    owner, other = signup(client, "a@x.org"), signup(client, "b@x.org")
+    sid = upload(client, owner, make_submission()).json()["id"]
+    assert client.get(f"/api/v1/submissions/{sid}", headers=owner).status_code == 200
+    r = client.get(f"/api/v1/submissions/{sid}", headers=other)
+    assert r.status_code == 404 and r.json()["error"]["message"] == f"no submission {sid}"
+    assert client.get(f"/api/v1/submissions/{sid + 1}", headers=other).status_code == 404
+    assert client.post(f"/api/v1/submissions/{sid}/cancel", headers=other).status_code == 404
+    r = client.post(f"/api/v1/submissions/{sid}/cancel", headers=owner)
+    assert r.json()["status"] == "cancelled"
+    assert client.post(f"/api/v1/submissions/{sid}/cancel", headers=owner).status_code == 409
+
+
+def test_method_names_are_owned(client: TestClient, make_submission) -> None:
+    a, b = signup(client, "a@x.org"), signup(client, "b@x.org")
+    assert upload(client, a, make_submission()).status_code == 202
+    r = upload(client, b, make_submission(seed=3))
+    assert r.status_code == 409 and r.json()["error"]["details"] == {"field": "method"}
+    assert upload(client, b, make_submission(seed=3), method="mine").status_code == 202
+
+
+def test_rollback_sends_nothing(client: TestClient, recorder: Recorder) -> None:
+    factory = client.app.state.session_factory  # type: ignore[attr-defined]
+    settings = client.app.state.settings  # type: ignore[attr-defined]
+    with factory() as s:
+        dispatch.bind(s, recorder)
+        dispatch.enqueue(s, dispatch.score_send(settings, 1, 1))
+        s.rollback()
+        s.commit()
+    assert recorder.sent == []
+    with factory() as s:
+        dispatch.bind(s, recorder)
+        dispatch.enqueue(s, dispatch.score_send(settings, 1, 1))
+        assert recorder.sent == []  # not before the commit
+        s.commit()
+    assert [x.args for x in recorder.sent] == [(1, 1)]
+
+
+def test_every_send_has_expires() -> None:
+    with pytest.raises(ValueError, match="without expires"):
+        dispatch.check(dispatch.Send(dispatch.TASK_SCORE, (1, 1), "score", 0))
+
+
+def test_ranking_ties_share_a_rank() -> None:
+    rows = [{"method": "d", "kappa": 0.5, "n_points": 9}, {"method": "b", "kappa": 0.801,
+            "n_points": 30}, {"method": "c", "kappa": 0.799, "n_points": 10},
+            {"method": "a", "kappa": 0.9, "n_points": 100}, {"method": "e", "kappa": None}]
+    out = rank(rows, "kappa", higher=True)
+    assert [(r["method"], r["rank"]) for r in out] == [("a", 1), ("c", 2), ("b", 2), ("d", 4),
+                                                       ("e", 5)]
