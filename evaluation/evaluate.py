@@ -13,13 +13,31 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from evaluation.errors import BenchmarkError, InvalidInput
 from evaluation.geometry.geodesics import GeodesicSolver
 from evaluation.io.benchmark import BenchmarkDir, ShapeEntry
 from evaluation.io.formats import Bundle
-from evaluation.metrics.regions import NullRegions, region_repeatability
-from evaluation.metrics.repeatability import point_repeatability, prepare_null_points
+from evaluation.metrics.dense import dense_distance
+from evaluation.metrics.descriptors import (
+    fpr_grid,
+    point_labels,
+    region_labels,
+    score_descriptor_pairs,
+)
+from evaluation.metrics.regions import (
+    NullRegions,
+    overlaps,
+    pullback_memberships,
+    region_repeatability,
+    voronoi_source,
+)
+from evaluation.metrics.repeatability import (
+    NO_CORR,
+    point_repeatability,
+    prepare_null_points,
+)
 from evaluation.protocol import PROTOCOL, overlap_grid, parse_protocol_id, rho_grid
 from evaluation.tables import build_table
 from evaluation.version import EVALUATOR_VERSION
@@ -33,7 +51,14 @@ TABLE_KEYS = {
     "point-detection": {"repeatability": 100.0, "kappa": 100.0, "repeatability_1to1": 100.0,
                         "auc": 100.0, "coverage": 100.0},
     "region-detection": {"repeatability": 100.0, "repeatability_1to1": 100.0, "auc": 100.0},
+    "point-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
+    "region-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
+    "dense-description": {"mean_distance": 1.0},
 }
+#: The headline table of each track (contract.md: ``table`` in the result JSON).
+HEADLINE_KEY = {"point-detection": "repeatability", "region-detection": "repeatability",
+                "point-description": "mean_distance", "region-description": "mean_distance",
+                "dense-description": "mean_distance"}
 
 
 def _clean(obj: Any) -> Any:
@@ -113,42 +138,52 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
     if not benchmark.has_ground_truth:
         raise BenchmarkError(f"{benchmark.root}: no groundtruth/ (this is a public bundle)")
     track = bundle.track
-    if track == "point-detection":
-        per_shape, nulls = _score_points(benchmark, bundle, progress, solvers, n_jobs)
-    elif track == "region-detection":
-        per_shape, nulls = _score_regions(benchmark, bundle, progress, solvers)
-    else:
+    scorers = {"point-detection": _score_points, "region-detection": _score_regions,
+               "point-description": _score_point_descriptors,
+               "region-description": _score_region_descriptors,
+               "dense-description": _score_dense}
+    if track not in scorers:
         raise NotImplementedError(f"track {track!r} is not scored by this evaluator version")
+    per_shape, nulls = scorers[track](benchmark, bundle, progress, solvers, n_jobs)
     man = benchmark.manifest
     keys = TABLE_KEYS[track]
     tables = {k: build_table(per_shape, k, scale=s, strengths=man.strengths)
               for k, s in keys.items()}
-    summary = {
-        "headline": tables["repeatability"]["average"].get(tables["repeatability"]["columns"][-1]),
-        "mean_n_features": _mean([r.get("n_features", r.get("n_regions")) for r in per_shape]),
-        "mean_n_with_gt": _mean([r["n_with_gt"] for r in per_shape]),
-        "mean_n_repeatable": _mean([r["n_repeatable"] for r in per_shape]),
-        "n_null_features": {n["shape"]: n.get("n_null_features", n.get("n_null_regions"))
-                            for n in nulls},
-        "n_shapes": len(per_shape),
-        "n_no_corr": sum("NO_CORR" in r["flags"] for r in per_shape),
-    }
+    head = HEADLINE_KEY[track]
+    last = tables[head]["columns"][-1]
+    if track in ("point-detection", "region-detection"):
+        summary = {
+            "headline": tables[head]["average"].get(last),
+            "mean_n_features": _mean([r.get("n_features", r.get("n_regions"))
+                                      for r in per_shape]),
+            "mean_n_with_gt": _mean([r["n_with_gt"] for r in per_shape]),
+            "mean_n_repeatable": _mean([r["n_repeatable"] for r in per_shape]),
+            "n_null_features": {n["shape"]: n.get("n_null_features", n.get("n_null_regions"))
+                                for n in nulls},
+            "n_shapes": len(per_shape),
+            "n_no_corr": sum("NO_CORR" in r["flags"] for r in per_shape),
+        }
+        curves = {"grid": rho_grid(man.rho) if track == "point-detection" else overlap_grid(),
+                  "by_class": _class_curves(per_shape)}
+    else:
+        summary = _description_summary(track, tables, per_shape, nulls, last)
+        curves = ({"x": "fpr", "y": "tpr", "grid": fpr_grid(),
+                   "by_class": _class_curves(per_shape, "roc_tpr")}
+                  if track != "dense-description" else {})
     if "kappa" in tables:
         summary["kappa"] = tables["kappa"]["average"].get(tables["kappa"]["columns"][-1])
     result = {
         "track": track, "protocol": PROTOCOL, "evaluator_version": EVALUATOR_VERSION,
         "benchmark": man.name, "rho": man.rho, "region_overlap": man.region_overlap,
-        "method": bundle.method, "index_base": bundle.index_base,
+        "method": bundle.method, "index_base": bundle.index_base, "headline_key": head,
         "per_shape": per_shape, "nulls": nulls,
-        "table": {"rows": tables["repeatability"]["rows"],
-                  "average": tables["repeatability"]["average"],
-                  "counts": tables["repeatability"]["counts"],
-                  "average_skipped": tables["repeatability"]["average_skipped"],
-                  "columns": tables["repeatability"]["columns"],
-                  "row_order": tables["repeatability"]["row_order"]},
-        "tables": tables, "summary": summary,
-        "curves": {"grid": rho_grid(man.rho) if track == "point-detection" else overlap_grid(),
-                   "by_class": _class_curves(per_shape)},
+        "table": {"rows": tables[head]["rows"],
+                  "average": tables[head]["average"],
+                  "counts": tables[head]["counts"],
+                  "average_skipped": tables[head]["average_skipped"],
+                  "columns": tables[head]["columns"],
+                  "row_order": tables[head]["row_order"]},
+        "tables": tables, "summary": summary, "curves": curves,
         "warnings": [p.to_dict() for p in bundle.warnings],
     }
     return _clean(result)
@@ -198,7 +233,7 @@ def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | 
 
 
 def _score_regions(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | None,
-                   solvers: dict[str, GeodesicSolver] | None,
+                   solvers: dict[str, GeodesicSolver] | None, n_jobs: int = 1,
                    ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     man = benchmark.manifest
     per_shape: list[dict[str, Any]] = []
@@ -222,6 +257,172 @@ def _score_regions(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress |
             rec = region_repeatability(null, bundle.regions[entry.id], corr,
                                        man.region_overlap, solver=factory,
                                        n_duplicates=bundle.n_duplicates.get(entry.id, 0))
+            per_shape.append({**_shape_info(entry), **rec})
+            done += 1
+            if progress:
+                progress("shape", shape_id=entry.id, done=done, total=total)
+    return per_shape, nulls
+
+
+def _description_summary(track: str, tables: dict[str, Any], per_shape: list[dict[str, Any]],
+                         nulls: list[dict[str, Any]], last: str) -> dict[str, Any]:
+    """Headline (macro mean_distance), macro AUC/EER/FPR95 and the average counts."""
+    summary: dict[str, Any] = {
+        "headline": tables["mean_distance"]["average"].get(last),
+        "mean_n_with_gt": _mean([r["n_with_gt"] for r in per_shape]),
+        "n_shapes": len(per_shape),
+        "n_no_corr": sum(NO_CORR in r["flags"] for r in per_shape),
+        "n_invalid_rows": sum(int(r.get("n_invalid", 0)) for r in per_shape),
+        "n_mu_sampled": sum("MU_SAMPLED" in r["flags"] for r in per_shape),
+    }
+    for key in ("roc_auc", "eer", "fpr95"):
+        if key in tables:
+            summary[key] = tables[key]["average"].get(last)
+    if track != "dense-description":
+        summary["mean_n_features"] = _mean([r.get("n_features", r.get("n_regions"))
+                                            for r in per_shape])
+        summary["mean_n_positives"] = _mean([r["n_positives"] for r in per_shape])
+        summary["n_null_features"] = {n["shape"]: n.get("n_null_features",
+                                                        n.get("n_null_regions"))
+                                      for n in nulls}
+        summary["n_no_pos"] = sum("NO_POS" in r["flags"] for r in per_shape)
+    return summary
+
+
+def _rows(desc: np.ndarray, idx: np.ndarray, width: int) -> np.ndarray:
+    """Selected descriptor rows, as (0, width) when there are none."""
+    return desc[idx] if len(desc) else np.zeros((0, width))
+
+
+def _width(bundle: Bundle) -> int:
+    return max((int(d.shape[1]) for d in bundle.descriptors.values() if d.ndim == 2
+                and len(d)), default=1)
+
+
+def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
+                             progress: Progress | None,
+                             solvers: dict[str, GeodesicSolver] | None, n_jobs: int = 1,
+                             ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Section 4 (points): labels from the null's balls and Voronoi field, then ROC and mu."""
+    man = benchmark.manifest
+    width = _width(bundle)
+    per_shape: list[dict[str, Any]] = []
+    nulls: list[dict[str, Any]] = []
+    total = sum(1 for s in man.shapes if not s.is_null)
+    done = 0
+    for null_id in man.null_ids:
+        solver = _solver(benchmark, null_id, solvers)
+        feats = bundle.points[null_id]
+        if progress:
+            progress("null", null_id=null_id, n_features=len(feats))
+        null = prepare_null_points(
+            solver, feats, man.rho,
+            progress=(lambda d, t: progress("balls", done=d, total=t)) if progress else None,
+            n_jobs=n_jobs,
+        )
+        g = _rows(bundle.descriptors[null_id], np.arange(len(feats)), width)
+        nulls.append({"shape": null_id, "n_null_features": null.n_features,
+                      "n_duplicates": bundle.n_duplicates.get(null_id, 0),
+                      "n_invalid": bundle.n_invalid_rows.get(null_id, 0),
+                      "ball_entries": null.balls.nnz})
+        for entry in man.transformed_of(null_id):
+            corr = benchmark.load_ground_truth(entry.id)
+            fy = bundle.points[entry.id]
+            targets = corr.y_to_x[fy]
+            keep = np.flatnonzero(targets >= 0)
+            base = {"n_features": int(len(fy)), "n_with_gt": int(len(keep)),
+                    "n_null_features": null.n_features,
+                    "n_duplicates": bundle.n_duplicates.get(entry.id, 0)}
+            f = _rows(bundle.descriptors[entry.id], keep, width)
+            rec = score_descriptor_pairs(f, g, point_labels(null, targets[keep]),
+                                         benchmark=man.name, shape_id=entry.id)
+            if len(fy) and not len(keep):
+                rec["flags"].insert(0, NO_CORR)
+            per_shape.append({**_shape_info(entry), **base, **rec})
+            done += 1
+            if progress:
+                progress("shape", shape_id=entry.id, done=done, total=total)
+    return per_shape, nulls
+
+
+def _region_overlap_coo(null: NullRegions, regs: list[Any], corr: Any, factory: Any
+                        ) -> tuple[Any, np.ndarray]:
+    """Sparse O(l, m) of the counted regions (rows renumbered) and their original indices."""
+    s = voronoi_source(factory, corr)
+    w, counted = pullback_memberships(regs, corr, s)
+    inter, w_area, x_area = overlaps(w, null, corr.covered)
+    coo = inter.tocoo()
+    den = w_area[coo.row] + x_area[coo.col] - coo.data
+    o = np.divide(coo.data, den, out=np.zeros_like(coo.data), where=den > 0)
+    rows = np.flatnonzero(counted)
+    renum = np.full(len(regs), -1, dtype=np.int64)
+    renum[rows] = np.arange(len(rows))
+    keep = counted[coo.row] & (o > 0)
+    sub = sp.coo_matrix((o[keep], (renum[coo.row[keep]], coo.col[keep])),
+                        shape=(len(rows), null.n_regions))
+    return sub, rows
+
+
+def _score_region_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
+                              progress: Progress | None,
+                              solvers: dict[str, GeodesicSolver] | None, n_jobs: int = 1,
+                              ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Section 4 (regions): labels from the Voronoi pull-back overlaps, then ROC and mu."""
+    man = benchmark.manifest
+    width = _width(bundle)
+    per_shape: list[dict[str, Any]] = []
+    nulls: list[dict[str, Any]] = []
+    total = sum(1 for s in man.shapes if not s.is_null)
+    done = 0
+    for null_id in man.null_ids:
+        null_shape = benchmark.load_shape(null_id)
+        null = NullRegions.build(bundle.regions[null_id], null_shape.vertex_areas)
+        g = _rows(bundle.descriptors[null_id], np.arange(null.n_regions), width)
+        nulls.append({"shape": null_id, "n_null_regions": null.n_regions,
+                      "n_duplicates": bundle.n_duplicates.get(null_id, 0),
+                      "n_invalid": bundle.n_invalid_rows.get(null_id, 0)})
+        cache: dict[str, GeodesicSolver] = solvers if solvers is not None else {}
+
+        def factory(nid: str = null_id, cache: dict[str, GeodesicSolver] = cache
+                    ) -> GeodesicSolver:
+            return _solver(benchmark, nid, cache)
+
+        for entry in man.transformed_of(null_id):
+            corr = benchmark.load_ground_truth(entry.id)
+            regs = bundle.regions[entry.id]
+            coo, rows = _region_overlap_coo(null, regs, corr, factory)
+            base = {"n_regions": len(regs), "n_with_gt": int(len(rows)),
+                    "n_null_regions": null.n_regions,
+                    "n_duplicates": bundle.n_duplicates.get(entry.id, 0)}
+            labels = region_labels(coo, len(rows), null.n_regions, man.region_overlap)
+            f = _rows(bundle.descriptors[entry.id], rows, width)
+            rec = score_descriptor_pairs(f, g, labels, benchmark=man.name, shape_id=entry.id)
+            if len(regs) and not len(rows):
+                rec["flags"].insert(0, NO_CORR)
+            per_shape.append({**_shape_info(entry), **base, **rec})
+            done += 1
+            if progress:
+                progress("shape", shape_id=entry.id, done=done, total=total)
+    return per_shape, nulls
+
+
+def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | None,
+                 solvers: dict[str, GeodesicSolver] | None, n_jobs: int = 1,
+                 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Section 5: mean normalised distance at corresponding vertices (shared mu sample)."""
+    man = benchmark.manifest
+    per_shape: list[dict[str, Any]] = []
+    nulls: list[dict[str, Any]] = []
+    total = sum(1 for s in man.shapes if not s.is_null)
+    done = 0
+    for null_id in man.null_ids:
+        g = bundle.descriptors[null_id]
+        nulls.append({"shape": null_id, "n_vertices": int(len(g)),
+                      "n_invalid": bundle.n_invalid_rows.get(null_id, 0)})
+        for entry in man.transformed_of(null_id):
+            corr = benchmark.load_ground_truth(entry.id)
+            rec = dense_distance(bundle.descriptors[entry.id], g, corr,
+                                 benchmark=man.name, shape_id=entry.id)
             per_shape.append({**_shape_info(entry), **rec})
             done += 1
             if progress:

@@ -164,31 +164,53 @@ def _print_table(result: dict[str, Any], how: str) -> None:
 
     if how == "none":
         return
-    table = result["tables"]["repeatability"]
-    title = (f"{result['benchmark']} - {result['track']} - {result['method']} "
-             f"(repeatability %, rho={result['rho']:g})")
+    key = result.get("headline_key", "repeatability")
+    table = result["tables"][key]
+    unit = (f"repeatability %, rho={result['rho']:g}" if key == "repeatability"
+            else "mean normalised distance, lower is better")
+    title = f"{result['benchmark']} - {result['track']} - {result['method']} ({unit})"
     if how == "terminal":
         from rich.console import Console
 
         console = Console()
         console.print(T.to_rich(table, title=title))
-        s = result["summary"]
-        extra = []
-        if s.get("kappa") is not None:
-            extra.append(f"kappa {s['kappa']:.2f}")
-        if "repeatability_1to1" in result["tables"]:
-            v = result["tables"]["repeatability_1to1"]["average"].get(table["columns"][-1])
-            if v is not None:
-                extra.append(f"1:1 {v:.2f}")
-        if s.get("mean_n_features") is not None:
-            extra.append(f"avg #features {s['mean_n_features']:.1f} "
-                         f"(with GT {s['mean_n_with_gt']:.1f}, repeatable "
-                         f"{s['mean_n_repeatable']:.1f})")
+        last = table["columns"][-1]
+        extra = _summary_parts(result, last)
         if extra:
-            console.print("Average over classes at <=5: " + ", ".join(extra))
+            console.print(f"Average over classes at {last}: " + ", ".join(extra))
     elif how == "markdown":
         print(T.to_markdown(table), end="")
     elif how == "csv":
         print(T.to_csv(table), end="")
     elif how == "latex":
         print(T.to_latex(table, caption=title), end="")
+
+
+def _summary_parts(result: dict[str, Any], last: str) -> list[str]:
+    """The one-line summary under the table (kappa, 1:1, ROC figures, average counts)."""
+    s = result["summary"]
+    extra = []
+    if s.get("kappa") is not None:
+        extra.append(f"kappa {s['kappa']:.2f}")
+    if "repeatability_1to1" in result["tables"]:
+        v = result["tables"]["repeatability_1to1"]["average"].get(last)
+        if v is not None:
+            extra.append(f"1:1 {v:.2f}")
+    for name, label in (("roc_auc", "ROC AUC"), ("eer", "EER"), ("fpr95", "FPR95")):
+        if s.get(name) is not None:
+            extra.append(f"{label} {s[name]:.3f}")
+    if s.get("mean_n_features") is not None and s.get("mean_n_repeatable") is not None:
+        extra.append(f"avg #features {s['mean_n_features']:.1f} "
+                     f"(with GT {s['mean_n_with_gt']:.1f}, repeatable "
+                     f"{s['mean_n_repeatable']:.1f})")
+    elif s.get("mean_n_positives") is not None:
+        extra.append(f"avg #features {s['mean_n_features']:.1f} "
+                     f"(with GT {s['mean_n_with_gt']:.1f}, positives "
+                     f"{s['mean_n_positives']:.1f})")
+    elif s.get("mean_n_with_gt") is not None:
+        extra.append(f"avg #vertices with GT {s['mean_n_with_gt']:.1f}")
+    if s.get("n_mu_sampled"):
+        extra.append(f"mu sampled on {s['n_mu_sampled']} shapes")
+    if s.get("n_invalid_rows"):
+        extra.append(f"{s['n_invalid_rows']} invalid descriptor rows")
+    return extra
