@@ -38,10 +38,10 @@ def test_bijection_pullback_is_the_image_set(g, rng) -> None:
     regions = [np.array([0, 5, 9]), np.array([17])]
     w, counted = pullback_memberships(regions, corr, s)
     dense = w.toarray()
-    for l, r in enumerate(regions):
+    for li, r in enumerate(regions):
         expect = np.zeros(n)
         expect[corr.y_to_x[r]] = 1.0
-        np.testing.assert_array_equal(dense[l], expect)
+        np.testing.assert_array_equal(dense[li], expect)
     assert counted.all()
 
 
