@@ -65,10 +65,12 @@ def _exact_mu(pd: PairDistances, targets: npt.NDArray[np.int64]) -> tuple[float,
     top = 0.0
     step = pd.block_rows()
     rows = np.arange(pd.n)
+    need_top = not (pd.f_valid.all() and pd.g_valid.all())  # the max only serves invalid rows
     for r0 in range(0, pd.n, step):
         r1 = min(pd.n, r0 + step)
         e = pd.block(r0, r1)  # invalid entries are 0
-        top = max(top, float(e.max()))
+        if need_top:
+            top = max(top, float(e.max()))
         e[rows[r0:r1] - r0, targets[r0:r1]] = 0.0
         sums.append(float(e.sum()))
     n_fv, n_gv = pd.row_norms_valid()
@@ -125,7 +127,9 @@ def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
         se = 0.0
     else:
         ys, xs = sample_mu_pairs(benchmark, shape_id, corr.y_to_x, corr.n_x, n_samples)
-        pos = np.searchsorted(vc, ys)  # row of each sampled y in f[vc]
+        row_of = np.full(corr.n_y, -1, dtype=np.int64)
+        row_of[vc] = np.arange(len(vc))
+        pos = row_of[ys]  # row of each sampled y in f[vc]
         e = pd.pairs(pos, xs)
         fin = e[np.isfinite(e)]
         total, count = math.fsum(fin.tolist()), int(len(fin))

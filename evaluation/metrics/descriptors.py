@@ -98,10 +98,12 @@ def _exact_pass(pd: PairDistances, labels: PairLabels, counter: NegativeCounter
     top = 0.0
     step = pd.block_rows()
     g_valid = pd.g_valid
+    need_top = not (pd.f_valid.all() and g_valid.all())  # the max only serves invalid rows
     for r0 in range(0, pd.n, step):
         r1 = min(pd.n, r0 + step)
         e = pd.block(r0, r1)  # invalid entries are 0 here
-        top = max(top, float(e.max())) if e.size else top
+        if need_top and e.size:
+            top = max(top, float(e.max()))
         a, b = np.searchsorted(prow, [r0, r1])
         e_pos = e[prow[a:b] - r0, pcol[a:b]].copy()
         e[prow[a:b] - r0, pcol[a:b]] = 0.0
@@ -232,7 +234,7 @@ def score_descriptor_pairs(f: npt.ArrayLike, g: npt.ArrayLike, labels: PairLabel
         n_positives=int(len(prow)), n_negatives=int(roc.n_negatives),
         n_ignored=labels.n_ignored, n_invalid=int(np.count_nonzero(~pd.f_valid)),
         n_invalid_null=int(np.count_nonzero(~pd.g_valid)), n_mu_pairs=int(count),
-        max_finite_distance=top / pd.scale / mu if mu > 0 else nan, flags=flags,
+        flags=flags,
     )
     return rec
 

@@ -114,6 +114,7 @@ class PairDistances:
         self._gc = np.where(self.g_valid[:, None], self.g - centre, 0.0)
         self._fn = np.einsum("ij,ij->i", self._fc, self._fc)
         self._gn = np.einsum("ij,ij->i", self._gc, self._gc)
+        self._gn_max = float(self._gn.max(initial=0.0))
         self.risk = risk_threshold(f.shape[1])
 
     @property
@@ -154,17 +155,18 @@ class PairDistances:
         Invalid rows and columns are left at 0 here (see :meth:`mark_invalid`), so that block
         sums and maxima over valid pairs need no masking.
         """
-        fc = self._fc[r0:r1]
-        e2 = fc @ self._gc.T
-        e2 *= -2.0
-        e2 += self._fn[r0:r1, None]
+        fn = self._fn[r0:r1]
+        e2 = (-2.0 * self._fc[r0:r1]) @ self._gc.T  # exact scaling by -2, then one GEMM
+        e2 += fn[:, None]
         e2 += self._gn[None, :]
-        bound = self._fn[r0:r1, None] + self._gn[None, :]
-        bound *= self.risk
-        rr, cc = np.nonzero(e2 <= bound)
-        del bound
-        if len(rr):
-            e2[rr, cc] = self._exact_sq(rr + r0, cc)
+        if e2.size:
+            # only entries below the block's largest bound can be at risk: test those
+            loose = self.risk * (float(fn.max(initial=0.0)) + self._gn_max)
+            rr, cc = np.nonzero(e2 <= loose)
+            at_risk = e2[rr, cc] <= self.risk * (fn[rr] + self._gn[cc])
+            rr, cc = rr[at_risk], cc[at_risk]
+            if len(rr):
+                e2[rr, cc] = self._exact_sq(rr + r0, cc)
         np.maximum(e2, 0.0, out=e2)
         np.sqrt(e2, out=e2)
         fv = self.f_valid[r0:r1]

@@ -35,6 +35,9 @@ class NegativeCounter:
         Positive distances (may contain +inf).
     """
 
+    #: Buckets of the monotone pre-binning in :meth:`add`.
+    N_BUCKETS = 2**20
+
     def __init__(self, positives: npt.ArrayLike):
         pos = np.asarray(positives, dtype=np.float64)
         if np.isnan(pos).any():
@@ -44,6 +47,25 @@ class NegativeCounter:
         self._hist_left = np.zeros(k + 1, dtype=np.int64)  # by #u < x
         self._hist_right = np.zeros(k + 1, dtype=np.int64)  # by #u <= x
         self.n_negatives = 0
+        fin = self.values[np.isfinite(self.values)]
+        self._fin = fin
+        self._has_inf = len(fin) < k
+        if len(fin):
+            # t(x) = clip(floor((x - a) s), -1, G) is monotone in x, so a bucket holding no
+            # t(u_i) lies strictly between two positive values: all its x share one rank
+            self._a = float(fin[0])
+            span = float(fin[-1]) - self._a
+            s = (self.N_BUCKETS - 1) / span if span > 0 else 1.0
+            self._s = s if np.isfinite(s) else 1.0
+            tu = self._bucket(fin)
+            self._rank = np.searchsorted(tu, np.arange(self.N_BUCKETS + 2), side="left")
+            self._has_u = np.bincount(tu, minlength=self.N_BUCKETS + 2) > 0
+
+    def _bucket(self, x: FloatArray) -> npt.NDArray[np.int64]:
+        t = (x - self._a) * self._s
+        np.floor(t, out=t)
+        np.clip(t, -1.0, float(self.N_BUCKETS), out=t)
+        return t.astype(np.int64) + 1  # 0 .. G + 1
 
     def add(self, negatives: npt.ArrayLike) -> None:
         """Count a block of negative distances (may contain +inf)."""
@@ -54,10 +76,35 @@ class NegativeCounter:
         self.n_negatives += len(x)
         if k == 0:
             return
-        left = np.searchsorted(self.values, x, side="left")
-        eq = self.values[np.minimum(left, k - 1)] == x
-        self._hist_left += np.bincount(left, minlength=k + 1)
-        self._hist_right += np.bincount(left + eq, minlength=k + 1)
+        inf = np.isinf(x)
+        n_inf = int(np.count_nonzero(inf))
+        if n_inf:
+            x = x[~inf]
+            if self._has_inf:  # ties with the +inf positives
+                self._hist_left[k - 1] += n_inf
+                self._hist_right[k] += n_inf
+            else:
+                self._hist_left[k] += n_inf
+                self._hist_right[k] += n_inf
+        if not len(x):
+            return
+        if not len(self._fin):  # every positive is +inf: all finite x rank 0
+            self._hist_left[0] += len(x)
+            self._hist_right[0] += len(x)
+            return
+        t = self._bucket(x)
+        amb = self._has_u[t]
+        clear = np.bincount(t[~amb], minlength=self.N_BUCKETS + 2)
+        ranks = np.bincount(self._rank, weights=clear, minlength=k + 1).astype(np.int64)
+        self._hist_left += ranks
+        self._hist_right += ranks
+        xa = x[amb]
+        if len(xa):
+            fin = self._fin
+            left = np.searchsorted(fin, xa, side="left")
+            eq = fin[np.minimum(left, len(fin) - 1)] == xa
+            self._hist_left += np.bincount(left, minlength=k + 1)
+            self._hist_right += np.bincount(left + eq, minlength=k + 1)
 
     def result(self) -> Roc:
         """The grouped ROC of the positives and the negatives counted so far."""

@@ -206,3 +206,24 @@ def test_sampled_path_agrees_with_exact(rng) -> None:
     again = score_descriptor_pairs(f * 2, g * 2, labels, benchmark="b", shape_id="s.noise.1",
                                    exact_limit=1000, mu_samples=10**5, neg_samples=10**6)
     assert again["mean_distance"] == pytest.approx(samp["mean_distance"], rel=1e-12)
+
+
+@pytest.mark.parametrize("pos", [
+    [0.3], [0.3, 0.3, np.inf], [np.inf], [1e-300, 2e-300], [0.0, 0.1, 0.2, 0.2, 7.5],
+])
+def test_negative_counter_matches_brute_force(pos, rng) -> None:
+    """The bucketed counting equals exact comparisons, block by block, with ties and +inf."""
+    from evaluation.metrics.roc import NegativeCounter
+
+    pos = np.asarray(pos, dtype=float)
+    fin = pos[np.isfinite(pos)]
+    pool = np.concatenate([fin, np.nextafter(fin, np.inf), np.nextafter(fin, -np.inf),
+                           [np.inf, 0.0, 100.0, -0.0]]) if len(fin) else np.array([np.inf, 1.0])
+    neg = np.concatenate([rng.choice(pool, 3000), rng.uniform(0, 8, 3000)])
+    c = NegativeCounter(pos)
+    for block in np.array_split(neg, 7):
+        c.add(block)
+    r = c.result()
+    np.testing.assert_array_equal(r.n_lt, [(neg < u).sum() for u in r.values])
+    np.testing.assert_array_equal(r.n_le, [(neg <= u).sum() for u in r.values])
+    assert r.n_negatives == len(neg)
