@@ -19,8 +19,6 @@ import pytest
 
 from evaluation.io.benchmark import BenchmarkDir
 
-pytest.importorskip("app.commands.scoring", reason="featbench evaluate is not available yet")
-
 TOSCA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "tosca"
 EXACT = ("isometry", "scaling", "affine", "noise", "shotnoise", "holes", "microholes",
          "partial", "view", "topology")
