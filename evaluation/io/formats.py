@@ -449,7 +449,8 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
             continue
         if dense and expected is not None and arr.shape[0] != expected:
             continue
-        widths[entry.id] = (fname, int(arr.shape[1]))
+        if len(arr):  # an empty .txt has no width
+            widths[entry.id] = (fname, int(arr.shape[1]))
         if keep is not None:
             arr = arr[keep]
         bundle.n_invalid_rows[entry.id] = D.check_rows(arr, fname, entry.id, problems)

@@ -146,3 +146,22 @@ def test_invalid_description_bundle_exits_2(bench: Path, tmp_path: Path, capsys)
     assert run("evaluate", "--benchmark", bench, sub, "--out", tmp_path / "r.json") == 2
     assert "tiny.noise.2.desc.npy: [ROW_COUNT]" in capsys.readouterr().err
     assert run("validate", "--benchmark", bench, sub) == 2
+
+
+def test_empty_and_invalid_rows_score_without_crashing(bench: Path, tmp_path: Path) -> None:
+    b = BenchmarkDir(bench)
+    r = np.random.default_rng(5)
+    pts = {s.id: r.choice(s.n_vertices, 40, replace=False) for s in b.manifest.shapes}
+    desc = {s.id: r.normal(size=(40, 4)) for s in b.manifest.shapes}
+    pts["tiny.noise.1"] = np.zeros(0, np.int64)
+    desc["tiny.noise.1"] = np.zeros((0, 4))
+    desc["tiny.noise.2"][:5] = np.nan
+    sub = write_bundle(tmp_path / "s.zip", "point-description", "m", points=pts,
+                       descriptors=desc)
+    res = score(bench, sub, tmp_path / "r.json")
+    by = {x["shape"]: x for x in res["per_shape"]}
+    assert by["tiny.noise.1"]["mean_distance"] is None  # NaN is stored as null
+    assert "NO_POS" in by["tiny.noise.1"]["flags"]
+    assert by["tiny.noise.2"]["n_invalid"] == 5 and by["tiny.noise.2"]["roc_auc"] is not None
+    assert res["summary"]["n_invalid_rows"] == 5
+    assert any(w["code"] == "INVALID_ROWS" for w in res["warnings"])

@@ -154,3 +154,13 @@ def test_description_track_still_needs_its_detections(tmp_path: Path) -> None:
     })
     got = codes(read_bundle(p, MAN))
     assert got == [("MISSING_SHAPE", "error", "m.noise.1", "m.noise.1.pts", None, None)]
+
+
+def test_empty_detections_have_empty_descriptor_files(tmp_path: Path) -> None:
+    p = make_zip(tmp_path / "s.zip", "point-description", {
+        "m.null.0.pts": "1 2\n", "m.null.0.desc.npy": npy(np.zeros((2, 3))),
+        "m.noise.1.pts": "", "m.noise.1.desc.txt": "",
+    })
+    b = read_bundle(p, MAN)
+    assert b.errors == []
+    assert b.descriptors["m.noise.1"].shape[0] == 0
