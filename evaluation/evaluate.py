@@ -39,6 +39,7 @@ from evaluation.metrics.repeatability import (
     prepare_null_points,
 )
 from evaluation.protocol import PROTOCOL, overlap_grid, parse_protocol_id, rho_grid
+from evaluation.statistics import bootstrap_detection_table
 from evaluation.tables import build_table
 from evaluation.version import EVALUATOR_VERSION
 
@@ -165,8 +166,11 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
         }
         curves = {"grid": rho_grid(man.rho) if track == "point-detection" else overlap_grid(),
                   "by_class": _class_curves(per_shape)}
+        ci: dict[str, Any] | None = bootstrap_detection_table(
+            per_shape, protocol=PROTOCOL, benchmark=man.name, strengths=man.strengths)
     else:
         summary = _description_summary(track, tables, per_shape, nulls, last)
+        ci = None  # protocol §7 unit resampling of descriptor pairs: not implemented yet
         curves = ({"x": "fpr", "y": "tpr", "grid": fpr_grid(),
                    "by_class": _class_curves(per_shape, "roc_tpr")}
                   if track != "dense-description" else {})
@@ -183,7 +187,7 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
                   "average_skipped": tables[head]["average_skipped"],
                   "columns": tables[head]["columns"],
                   "row_order": tables[head]["row_order"]},
-        "tables": tables, "summary": summary, "curves": curves,
+        "tables": tables, "summary": summary, "curves": curves, "ci": ci,
         "warnings": [p.to_dict() for p in bundle.warnings],
     }
     return _clean(result)

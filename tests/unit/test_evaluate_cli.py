@@ -145,3 +145,21 @@ def test_broken_null_mesh_is_an_organiser_error(bench: Path, tmp_path: Path, cap
     (bench / "shapes" / "tiny.null.0.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n")
     assert run("evaluate", "--benchmark", bench, sub) == 1
     assert "tiny.null.0.off" in capsys.readouterr().err
+
+
+def test_result_has_bootstrap_intervals_around_the_cells(bench: Path, tmp_path: Path) -> None:
+    r = np.random.default_rng(5)
+    b = BenchmarkDir(bench)
+    pts = {s.id: r.choice(s.n_vertices, 60, replace=False) for s in b.manifest.shapes}
+    sub = write_bundle(tmp_path / "s.zip", "point-detection", "rand", points=pts)
+    out = tmp_path / "r.json"
+    assert run("evaluate", "--benchmark", bench, sub, "--out", out, "--table", "none") == 0
+    res = json.loads(out.read_text())
+    ci = res["ci"]
+    assert ci["n_boot"] == 2000 and "optimistic" in ci["label"]
+    for cls, row in res["table"]["rows"].items():
+        for col, v in row.items():
+            lo, hi = ci["rows"][cls][col]
+            assert lo <= v <= hi
+    lo, hi = ci["average"]["<=2"]
+    assert lo <= res["table"]["average"]["<=2"] <= hi
