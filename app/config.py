@@ -53,6 +53,10 @@ class Settings(BaseSettings):
     submissions_per_day: int = Field(5, ge=0)
     max_active: int = Field(2, ge=0)
 
+    #: Testing only: seconds a claimed task waits (heartbeating) before it scores, so a test
+    #: can kill a worker mid-task.  Always 0 in deployments.
+    debug_score_delay_s: float = Field(0.0, ge=0)
+
     # Embedded mode (featbench serve).
     embedded_worker: bool = True
     build_default_benchmark: bool = True

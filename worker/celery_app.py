@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from celery import Celery
-from kombu import Queue
+from kombu import Exchange, Queue
 
 from app.config import Settings
 from app.services import dispatch
@@ -39,7 +39,7 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "task_serializer": "json",
         "accept_content": ["json"],
         "event_serializer": "json",
-        "task_queues": [Queue(q) for q in dispatch.QUEUES],
+        "task_queues": [Queue(q, Exchange(q), routing_key=q) for q in dispatch.QUEUES],
         "task_default_queue": dispatch.QUEUE_SCORE,
         "task_routes": {dispatch.TASK_REAP: {"queue": dispatch.QUEUE_MAINTENANCE}},
         "beat_schedule": {

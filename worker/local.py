@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 from collections.abc import Mapping
+from typing import IO
 
 from app.config import Settings
 
@@ -28,16 +29,18 @@ def settings_env(settings: Settings) -> dict[str, str]:
             "FEATBENCH_VISIBILITY_TIMEOUT": str(settings.visibility_timeout),
             "FEATBENCH_REAPER_INTERVAL_S": str(settings.reaper_interval_s),
             "FEATBENCH_RETRY_BACKOFF_S": str(settings.retry_backoff_s),
-            "FEATBENCH_WORKER_CONCURRENCY": str(settings.worker_concurrency)}
+            "FEATBENCH_WORKER_CONCURRENCY": str(settings.worker_concurrency),
+            "FEATBENCH_DEBUG_SCORE_DELAY_S": str(settings.debug_score_delay_s)}
 
 
-def start(settings: Settings, *, beat: bool = True, extra_env: Mapping[str, str] = (),
-          loglevel: str = "warning") -> subprocess.Popen[bytes]:
-    env = {**os.environ, **settings_env(settings), **dict(extra_env)}
+def start(settings: Settings, *, beat: bool = True, extra_env: Mapping[str, str] | None = None,
+          loglevel: str = "warning", log: IO[bytes] | None = None) -> subprocess.Popen[bytes]:
+    env = {**os.environ, **settings_env(settings), **dict(extra_env or {})}
     cmd = [sys.executable, "-m", "app.cli", "worker", "--loglevel", loglevel]
     if beat:
         cmd.append("--beat")
-    return subprocess.Popen(cmd, env=env, start_new_session=True)
+    return subprocess.Popen(cmd, env=env, start_new_session=True, stdout=log,
+                            stderr=subprocess.STDOUT if log is not None else None)
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:

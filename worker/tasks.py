@@ -10,6 +10,7 @@ import logging
 import shutil
 import tempfile
 import threading
+import time
 import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -175,6 +176,8 @@ def run_score(ctx: Context, score_id: int, attempt: int) -> str:
         return "noop"
     try:
         with heartbeating(ctx, score_id, attempt):
+            if ctx.settings.debug_score_delay_s:
+                time.sleep(ctx.settings.debug_score_delay_s)
             result = compute(ctx, score_id)
         with ctx.session() as s:
             ok = scores.finish(s, score_id, attempt, result)
@@ -203,6 +206,7 @@ def run_reap(ctx: Context) -> dict[str, int]:
 
 
 def register(app: Celery, settings: Settings) -> Context:
+    settings.ensure_home()
     ctx = Context(settings)
 
     def sender(send: dispatch.Send) -> None:
