@@ -72,6 +72,12 @@ class Context:
             self._storage = make_storage(self.settings.storage_url)
         return self._storage
 
+    def close(self) -> None:
+        if self._factory is not None:
+            bind = self._factory.kw["bind"]
+            bind.dispose()
+            self._factory = None
+
     def session(self) -> Session:
         s = self.factory()
         assert self.sender is not None
@@ -216,11 +222,11 @@ def register(app: Celery, settings: Settings) -> Context:
 
     ctx.sender = sender
 
-    @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True)
+    @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True, shared=False)
     def score(score_id: int, attempt: int) -> str:
         return run_score(ctx, int(score_id), int(attempt))
 
-    @app.task(name=dispatch.TASK_REAP)
+    @app.task(name=dispatch.TASK_REAP, shared=False)
     def reap() -> dict[str, int]:
         return run_reap(ctx)
 

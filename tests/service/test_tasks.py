@@ -1,0 +1,184 @@
+"""The score task's state machine in-process on a real database (L1, L2, L5, L6).
+
+The task body runs without a broker here (the sender records), so each failure class can be
+triggered exactly; the broker and a worker process are covered in test_lifecycle.py.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+import sqlalchemy.exc
+from billiard.exceptions import SoftTimeLimitExceeded
+
+from app.config import Settings
+from app.models import Score, ShapeScore, State
+from app.services import dispatch, scores
+from app.storage import StorageError
+from evaluation.errors import InvalidInput, Problem
+from tests.service.conftest import Recorder, signup, upload
+from worker import tasks
+from worker.celery_app import ConfigError, celery_config, check_config, make_celery
+
+
+@pytest.fixture
+def queued(client, make_submission) -> Iterator[tuple[tasks.Context, int, Recorder]]:  # type: ignore[no-untyped-def]
+    """A context on the client's database with one queued score."""
+    h = signup(client, "a@x.org")
+    assert upload(client, h, make_submission()).status_code == 202
+    settings = client.app.state.settings
+    ctx = tasks.Context(settings)
+    rec = Recorder()
+    ctx.sender = rec
+    with ctx.session() as s:
+        score_id = int(s.scalar(sa.select(Score.id)))
+    yield ctx, score_id, rec
+    ctx.close()
+
+
+def _row(ctx: tasks.Context, score_id: int) -> Score:
+    with ctx.session() as s:
+        row = s.get(Score, score_id)
+        assert row is not None
+        return row
+
+
+def _shape_rows(ctx: tasks.Context, score_id: int) -> list[tuple]:
+    with ctx.session() as s:
+        return [tuple(r) for r in s.execute(
+            sa.select(ShapeScore.shape_id, ShapeScore.repeatability, ShapeScore.kappa,
+                      ShapeScore.n_features).where(ShapeScore.score_id == score_id)
+            .order_by(ShapeScore.shape_id)).all()]
+
+
+def test_scores_once_then_noop(queued) -> None:  # type: ignore[no-untyped-def]
+    ctx, score_id, rec = queued
+    assert tasks.run_score(ctx, score_id, 1) == "scored"
+    first = _row(ctx, score_id)
+    assert first.state == State.scored and first.kappa == 100.0 and first.headline == 100.0
+    assert tasks.run_score(ctx, score_id, 1) == "noop"  # duplicate delivery
+    assert tasks.run_score(ctx, score_id, 2) == "noop"  # a stale or future attempt
+    assert _row(ctx, score_id).finished_at == first.finished_at
+    assert rec.sent == []
+    assert len(ctx.benchmarks) == 1  # cached by benchmark_hash
+
+
+def test_finish_twice_leaves_identical_rows(queued) -> None:  # type: ignore[no-untyped-def]
+    """L2: the per-shape rows are replaced, so a repeated write leaves the same rows."""
+    ctx, score_id, _ = queued
+    assert tasks.run_score(ctx, score_id, 1) == "scored"
+    before = _shape_rows(ctx, score_id)
+    result = _row(ctx, score_id).result
+    with ctx.session() as s:
+        s.execute(sa.update(Score).values(state=State.running))
+        assert scores.finish(s, score_id, 1, result) is True
+        s.commit()
+    assert _shape_rows(ctx, score_id) == before and len(before) == 3
+
+
+@pytest.mark.parametrize("exc", [
+    sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("server closed the connection")),
+    StorageError("bucket unreachable"), SoftTimeLimitExceeded(), MemoryError(),
+    ConnectionError("reset"),
+])
+def test_infrastructure_failures_requeue(queued, monkeypatch, exc) -> None:  # type: ignore[no-untyped-def]
+    ctx, score_id, rec = queued
+
+    def boom(*_a: object) -> None:
+        raise exc
+
+    monkeypatch.setattr(tasks, "compute", boom)
+    assert tasks.run_score(ctx, score_id, 1) == "requeued"
+    row = _row(ctx, score_id)
+    assert (row.state, row.attempt, row.error) == (State.queued, 2, None)
+    [send] = rec.sent
+    assert send.args == (score_id, 2) and send.countdown == ctx.settings.retry_backoff_s
+    assert send.expires == ctx.settings.task_expires_s
+    # ... until MAX_ATTEMPTS, then failed, "not counted"
+    assert tasks.run_score(ctx, score_id, 2) == "requeued"
+    assert rec.sent[-1].countdown == 2 * ctx.settings.retry_backoff_s
+    assert tasks.run_score(ctx, score_id, 3) == "failed"
+    row = _row(ctx, score_id)
+    assert row.state == State.failed and row.attempt == 3
+    assert "failed on our side after 3 attempts" in row.error
+    assert "not counted" in row.error
+
+
+@pytest.mark.parametrize(("exc", "message"), [
+    (NotImplementedError("track 'dense-description' is not scored by this evaluator version"),
+     "track 'dense-description' is not scored by this evaluator version"),
+    (InvalidInput([Problem("BAD", "x", file="a.pts")]),
+     "the submission is invalid (1 problem(s)); run featbench validate"),
+    (ValueError("/srv/host-42/secret path"),
+     "internal error while scoring; the organisers have the details"),
+])
+def test_other_failures_are_terminal_with_a_plain_error(queued, monkeypatch, exc,  # type: ignore[no-untyped-def]
+                                                        message) -> None:
+    ctx, score_id, rec = queued
+
+    def boom(*_a: object) -> None:
+        raise exc
+
+    monkeypatch.setattr(tasks, "compute", boom)
+    assert tasks.run_score(ctx, score_id, 1) == "failed"
+    row = _row(ctx, score_id)
+    assert (row.state, row.attempt, row.error) == (State.failed, 1, message)
+    assert type(exc).__name__ in row.traceback  # for organisers only
+    assert rec.sent == []
+
+
+def test_version_mismatch_is_not_claimed(queued) -> None:  # type: ignore[no-untyped-def]
+    """V1: a worker claims only scores of its own evaluator version and protocol."""
+    ctx, score_id, _ = queued
+    with ctx.session() as s:
+        s.execute(sa.update(Score).values(evaluator_version="0.0.9"))
+        s.commit()
+    assert tasks.run_score(ctx, score_id, 1) == "noop"
+    assert _row(ctx, score_id).state == State.queued
+
+
+def test_reaper_fails_past_max_attempts_and_resends_expired(queued) -> None:  # type: ignore[no-untyped-def]
+    ctx, score_id, rec = queued
+    from datetime import timedelta
+
+    from app.models import utcnow
+
+    old = utcnow() - timedelta(hours=7)
+    with ctx.session() as s:  # a queued row whose message expired
+        s.execute(sa.update(Score).values(enqueued_at=old))
+        assert vars(scores.reap(s, ctx.settings)) == {"requeued": 0, "failed": 0, "resent": 1}
+        s.commit()
+    assert [m.args for m in rec.sent] == [(score_id, 1)]
+    with ctx.session() as s:  # a running row at its last attempt whose heartbeat stopped
+        s.execute(sa.update(Score).values(state=State.running, attempt=3, heartbeat_at=old))
+        assert vars(scores.reap(s, ctx.settings)) == {"requeued": 0, "failed": 1, "resent": 0}
+        s.commit()
+        assert vars(scores.reap(s, ctx.settings)) == {"requeued": 0, "failed": 0, "resent": 0}
+    assert _row(ctx, score_id).state == State.failed
+
+
+def test_celery_configuration(tmp_path: Path) -> None:
+    """L6, asserted on the configuration the worker really uses."""
+    s = Settings(home=tmp_path, broker_url="redis://127.0.0.1:6379/0", task_time_limit=1000)
+    app = make_celery(s)
+    c = app.conf
+    assert (c.task_acks_late, c.task_reject_on_worker_lost, c.worker_prefetch_multiplier) == (
+        True, True, 1)
+    assert (c.worker_pool, c.task_time_limit, c.task_soft_time_limit) == ("prefork", 1000, 900)
+    assert c.broker_transport_options["visibility_timeout"] >= 1.5 * c.task_time_limit
+    assert (c.task_ignore_result, c.task_serializer, list(c.accept_content)) == (
+        True, "json", ["json"])
+    assert c.worker_max_tasks_per_child == 50
+    assert {q.name for q in c.task_queues} == {"score", "rescore", "maintenance"}
+    assert {"featbench.score", "featbench.reap"} <= set(app.tasks)
+    assert celery_config(s)["beat_schedule"]["reap"]["schedule"] == 60.0
+    with pytest.raises(ConfigError, match="at least 1.5 x"):
+        check_config(Settings(home=tmp_path, task_time_limit=1000, visibility_timeout=1400))
+
+
+def test_dispatch_names_match_the_worker(tmp_path: Path) -> None:
+    app = make_celery(Settings(home=tmp_path))
+    assert dispatch.TASK_SCORE in app.tasks and dispatch.TASK_REAP in app.tasks
