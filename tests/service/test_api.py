@@ -171,3 +171,39 @@ def test_ranking_ties_share_a_rank() -> None:
     out = rank(rows, "kappa", higher=True)
     assert [(r["method"], r["rank"]) for r in out] == [("a", 1), ("c", 2), ("b", 2), ("d", 4),
                                                        ("e", 5)]
+
+
+@pytest.fixture
+def small_limits(registered, recorder: Recorder):  # type: ignore[no-untyped-def]
+    from app.main import create_app
+
+    s = registered.model_copy(update={"max_upload_bytes": 500, "max_upload_bytes_dense": 20_000})
+    app = create_app(s, sender=recorder)
+    with TestClient(app) as c:
+        yield c
+    app.state.engine.dispose()
+
+
+def test_upload_limits_413_and_nothing_left(small_limits: TestClient, make_submission,
+                                            tmp_path: Path) -> None:
+    c = small_limits
+    h = signup(c, "a@x.org")
+    staging = c.app.state.settings.staging_dir  # type: ignore[attr-defined]
+    # over the largest limit while streaming: stopped at 20,000 bytes, partial file deleted
+    big = tmp_path / "big.zip"
+    big.write_bytes(b"\0" * 50_000)
+    r = upload(c, h, big)
+    assert r.status_code == 413 and r.json()["error"]["details"] == {"limit": 20_000}
+    assert list(staging.iterdir()) == []
+    # over the Content-Length bound: refused before the body is read
+    r = c.post("/api/v1/submissions", headers={**h, "Content-Length": str(2**21 + 20_000)},
+               content=b"")
+    assert r.status_code == 413
+    assert r.json()["error"]["message"] == f"the upload exceeds {2**20 + 20_000} bytes"
+    # a valid point-detection bundle over that track's limit (500 bytes)
+    path = make_submission()
+    assert path.stat().st_size > 500
+    r = upload(c, h, path)
+    assert r.status_code == 413 and "point-detection uploads are limited" in r.text
+    assert list(staging.iterdir()) == []
+    assert _count(c, Submission) == 0
