@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hashlib
-import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +14,7 @@ from evaluation.io.benchmark import Manifest
 from evaluation.io.formats import Bundle, read_bundle
 
 MAX_REPORTED = 1000
+STAGED_NAME = "submission.zip"
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,7 @@ class Staged:
     sha256: str
 
     def discard(self) -> None:
-        self.path.unlink(missing_ok=True)
+        shutil.rmtree(self.path.parent, ignore_errors=True)
 
 
 def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**20) -> Staged:
@@ -32,11 +33,12 @@ def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**2
     Raises :class:`TooLarge` (and deletes the partial file) once ``limit`` is passed.
     """
     staging_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=staging_dir, suffix=".zip")
+    # a private directory per upload; the file's name is what validation reports
+    tmp = Path(tempfile.mkdtemp(dir=staging_dir)) / STAGED_NAME
     h = hashlib.sha256()
     size = 0
     try:
-        with os.fdopen(fd, "wb") as out:
+        with open(tmp, "xb") as out:
             while data := stream.read(chunk):
                 size += len(data)
                 if size > limit:
@@ -44,9 +46,9 @@ def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**2
                 h.update(data)
                 out.write(data)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        shutil.rmtree(tmp.parent, ignore_errors=True)
         raise
-    return Staged(Path(tmp), size, h.hexdigest())
+    return Staged(tmp, size, h.hexdigest())
 
 
 def validate(staged: Staged, manifest: Manifest) -> Bundle:
