@@ -1,6 +1,13 @@
-"""``random-N``: N distinct valid vertices drawn uniformly (spec baselines.md §2.1).
+"""``random-N``: N distinct valid vertices drawn at random, area-weighted (spec baselines.md §2.1).
 
-The chance-level sanity baseline.  It is the only baseline whose output depends on the rng.
+The chance-level sanity baseline, and the only baseline whose output depends on the rng.
+
+Deviation from the spec's "uniformly": the draw is without replacement with probability
+proportional to the lumped vertex area, so that the points are spread uniformly over the
+*surface*.  A vertex-uniform draw follows the triangulation density: on TOSCA michael0 (dense
+head and hands) it gave kappa ~ 0.7 on isometry with 400 points, because points cluster where
+vertices are dense on both shapes, while the scorer's coverage (the chance correction) assumes
+area-uniform points.  With area weights kappa is ~ 0, as a chance baseline must be.
 """
 
 from __future__ import annotations
@@ -16,14 +23,21 @@ from evaluation.types import Shape
 
 @dataclass(frozen=True)
 class RandomPoints:
-    """Uniform random valid vertices; ``config['n']`` points (fewer on small meshes)."""
+    """Area-weighted random valid vertices; ``config['n']`` points (fewer on small meshes)."""
 
     config: MethodConfig
 
     def detect(self, shape: Shape, rng: np.random.Generator) -> PointFeatures:
         rng = np.random.default_rng(rng)
-        valid = mesh_data(shape).valid_idx
+        md = mesh_data(shape)
+        valid = md.valid_idx
         n = min(int(self.config["n"]), len(valid))
-        idx = rng.choice(valid, size=n, replace=False) if n else valid[:0]
+        if not n:
+            return PointFeatures(valid[:0], np.zeros(0))
+        w = md.mass[valid]
+        w = w / w.sum() if w.sum() > 0 else None
+        if w is not None and np.count_nonzero(w) < n:
+            w = None  # too few vertices with area: fall back to a vertex-uniform draw
+        idx = rng.choice(valid, size=n, replace=False, p=w)
         # score = draw order, so that the first N' of a bundle are a random N' subset
         return PointFeatures(idx, np.arange(n, 0, -1, dtype=np.float64))

@@ -103,7 +103,7 @@ def _point(name: str, summary: str, cite: str, det: tuple[str, MethodConfig],
 
 def _entries() -> dict[str, Entry]:
     e = [
-        _point("random-400", "400 uniformly random valid vertices (chance level)", "random",
+        _point("random-400", "400 area-weighted random valid vertices (chance level)", "random",
                ("random_points.RandomPoints", _cfg("random-400", n=400)), label="faithful"),
         _point("fps-400", "farthest-point sampling, 400 points, edge-graph Dijkstra", "fps",
                ("fps.FarthestPoints", _cfg("fps-400", n=400)), label="faithful"),
@@ -154,7 +154,7 @@ def _entries() -> dict[str, Entry]:
 
 
 REGISTRY: dict[str, Entry] = _entries()
-_SIZED = {"random": ("random_points.RandomPoints", "uniformly random valid vertices", "random",
+_SIZED = {"random": ("random_points.RandomPoints", "area-weighted random valid vertices", "random",
                      "faithful"),
           "fps": ("fps.FarthestPoints", "farthest-point sampling, edge-graph Dijkstra", "fps",
                   "faithful")}

@@ -107,3 +107,20 @@ def test_a_tiny_shape_gets_one_feature(name: str) -> None:
 
     f = detect(name, grid_mesh(5))  # 25 vertices, flat: no curvature anywhere
     assert len(f) >= 1 and f.idx.max() < 25
+
+
+def test_random_points_are_area_uniform_not_vertex_uniform() -> None:
+    from tests.conftest import grid_mesh
+
+    g = grid_mesh(41)
+    x = g.vertices[:, 0] / 40.0
+    warped = g.vertices.copy()
+    warped[:, 0] = 40.0 * x**2  # vertices crowd near x = 0
+    shape = Shape(warped, g.faces)
+    det, _ = registry.get("random-300").build()
+    idx = np.concatenate([det.detect(shape, np.random.default_rng(s)).idx for s in range(10)])
+    left = (shape.vertices[idx, 0] < 20.0).mean()
+    # area to the left of x = 20 is half the square; vertex-uniform sampling would put
+    # sqrt(1/2) = 71 % of the points there.  3000 draws: binomial sd ~ 1 %, and sampling
+    # without replacement from 1681 vertices adds a little; 0.06 is > 4 sd.
+    assert abs(left - 0.5) < 0.06
