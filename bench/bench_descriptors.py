@@ -99,7 +99,22 @@ def bench_points(bench, args) -> None:
     null_id = man.null_ids[0]
     t = time.perf_counter()
     solver = GeodesicSolver(bench.load_shape(null_id))
-    null = prepare_null_points(solver, bundle.points[null_id], man.rho, n_jobs=args.jobs)
+    cache = OUT / f"balls-{args.features}.npz"
+    if args.reuse_balls and cache.exists():  # the null side of an earlier run (same seed)
+        from evaluation.geometry.geodesics import GeodesicBalls
+        from evaluation.metrics.repeatability import NullPoints
+
+        z = np.load(cache)
+        balls = GeodesicBalls(float(z["radius"]), z["indptr"], z["vertices"], z["distances"],
+                              int(z["n_vertices"]))
+        null = NullPoints(bundle.points[null_id], man.rho, balls, balls.field(),
+                          solver.shape.vertex_areas)
+        print("[points] null-side balls reused from the cache (not timed)")
+    else:
+        null = prepare_null_points(solver, bundle.points[null_id], man.rho, n_jobs=args.jobs)
+        b = null.balls
+        np.savez(cache, radius=b.radius, indptr=b.indptr, vertices=b.vertices,
+                 distances=b.distances, n_vertices=b.n_vertices)
     t_balls = time.perf_counter() - t
     print(f"[points] read bundle {t_read:.1f} s; null side (load + exact balls of "
           f"{null.n_features} features, {null.balls.nnz:,} entries, --jobs {args.jobs}) "
@@ -110,11 +125,12 @@ def bench_points(bench, args) -> None:
     orig = ev.prepare_null_points
     ev.prepare_null_points = lambda *a, **k: null  # reuse the null side: time the rest
     try:
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeat):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             per_shape, _ = _score_point_descriptors(bench, bundle, None, {null_id: solver})
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
     finally:
         ev.prepare_null_points = orig
     med = statistics.median(times)
@@ -123,7 +139,8 @@ def bench_points(bench, args) -> None:
     md = np.mean([r["mean_distance"] for r in per_shape])
     print(f"[points] descriptor scoring of {len(per_shape)} shapes ({n_pairs:,} pairs, "
           f"{args.dim} dims): median {med:.1f} s of {args.repeat} "
-          f"({', '.join(f'{x:.1f}' for x in times)}); mean AUC {auc:.3f}, mean "
+          f"({', '.join(f'{x:.1f}' for x in times)}; CPU {statistics.median(cpu):.1f} s); "
+          f"mean AUC {auc:.3f}, mean "
           f"distance {md:.3f}")
     print(f"[points] total = read + null side + scoring = {t_read + t_balls + med:.1f} s; "
           f"peak RSS so far {rss_mb():.0f} MB", flush=True)
@@ -139,19 +156,21 @@ def bench_dense(bench, args) -> None:
     sub = dense_bundle(bench, args.dense_dim, OUT / "desc-dense.zip")
     print(f"[dense] wrote {sub.name} ({sub.stat().st_size / 2**20:.0f} MiB) in "
           f"{time.perf_counter() - t:.1f} s", flush=True)
-    reads, times = [], []
+    reads, times, cpu = [], [], []
     for _ in range(args.repeat):
         t = time.perf_counter()
         bundle = read_bundle(sub, man)
         reads.append(time.perf_counter() - t)
         assert not bundle.errors, bundle.errors[:3]
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         per_shape, _ = _score_dense(bench, bundle, None, None)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
     med_r, med_s = statistics.median(reads), statistics.median(times)
     se = np.mean([r["mu_se"] / r["mu"] for r in per_shape])
     print(f"[dense] {len(per_shape)} shapes x {args.dense_dim} dims, sampled mu: read "
-          f"median {med_r:.1f} s, scoring median {med_s:.1f} s ({', '.join(f'{x:.1f}' for x in times)}); "
+          f"median {med_r:.1f} s, scoring median {med_s:.1f} s "
+          f"({', '.join(f'{x:.1f}' for x in times)}; CPU {statistics.median(cpu):.1f} s); "
           f"total {med_r + med_s:.1f} s; mean relative SE(mu) {se:.2e}; "
           f"mean D {np.mean([r['mean_distance'] for r in per_shape]):.3f}")
     print(f"[dense] peak RSS so far {rss_mb():.0f} MB", flush=True)
@@ -161,12 +180,13 @@ def bench_dense(bench, args) -> None:
     corr = bench.load_ground_truth(entry.id)
     g = bundle.descriptors[man.null_ids[0]]
     f = bundle.descriptors[entry.id]
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     ex = dense_distance(f, g, corr, exact_limit=10**18)
     t_ex = time.perf_counter() - t
+    c_ex = time.process_time() - c
     sm = next(r for r in per_shape if r["shape"] == entry.id)
     n_tr = len(per_shape)
-    print(f"[dense] exact mu on {entry.id} ({corr.n_y:,} x {corr.n_x:,} pairs): {t_ex:.1f} s "
+    print(f"[dense] exact mu on {entry.id} ({corr.n_y:,} x {corr.n_x:,} pairs): {t_ex:.1f} s (CPU {c_ex:.1f} s) "
           f"(x {n_tr} shapes ~ {t_ex * n_tr / 60:.0f} min); exact mu {ex['mu']:.6f} vs sampled "
           f"{sm['mu']:.6f} +- {sm['mu_se']:.6f} ({(sm['mu'] - ex['mu']) / sm['mu_se']:+.2f} SE)")
 
@@ -179,6 +199,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)))
     ap.add_argument("--skip-exact", action="store_true")
+    ap.add_argument("--reuse-balls", action="store_true",
+                    help="reuse the null-side balls cached by an earlier run")
     ap.add_argument("--only", choices=["points", "dense"], default=None)
     args = ap.parse_args()
 

@@ -30,8 +30,9 @@ from evaluation.protocol import PROTOCOL_VERSION
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Entries per dense block (32 MiB of float64): bounds the working memory of every pass.
-BLOCK_ENTRIES = 2**22
+#: Entries per dense block (8 MiB of float64): bounds the working memory of every pass
+#: (measured fastest on this machine among 2^16..2^22: the block stays in cache).
+BLOCK_ENTRIES = 2**20
 #: Gathered elements per exact-difference chunk (pairs x dimensions).
 GATHER_ELEMENTS = 2**22
 

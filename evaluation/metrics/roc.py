@@ -36,7 +36,7 @@ class NegativeCounter:
     """
 
     #: Buckets of the monotone pre-binning in :meth:`add`.
-    N_BUCKETS = 2**20
+    N_BUCKETS = 2**18
 
     def __init__(self, positives: npt.ArrayLike):
         pos = np.asarray(positives, dtype=np.float64)
