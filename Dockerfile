@@ -1,0 +1,15 @@
+# featbench service image: the API (featbench serve) and the worker (featbench worker).
+FROM python:3.11-slim
+RUN apt-get update -qq && apt-get install -y -qq --no-install-recommends \
+        libgl1 libglib2.0-0 libgomp1 && rm -rf /var/lib/apt/lists/*
+WORKDIR /srv/featbench
+COPY pyproject.toml README.md alembic.ini ./
+COPY app app
+COPY worker worker
+COPY evaluation evaluation
+COPY migrations migrations
+RUN pip install --no-cache-dir . && useradd --create-home featbench
+USER featbench
+ENV FEATBENCH_HOME=/var/featbench
+EXPOSE 8000
+CMD ["featbench", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker"]
