@@ -4,17 +4,14 @@ The runner reads only ``benchmark.json`` and ``shapes/`` (never ``groundtruth/``
 shape's class, strength or null id).  Shape ``s`` of run seed ``seed`` gets
 ``rng = default_rng(SeedSequence([seed, crc32(name), crc32(s)]))``, so results do not depend
 on order or ``jobs``.  The bundle is written with :func:`evaluation.io.formats.write_bundle`
-(``.pts`` / ``.regions`` and the manifest, with provenance under the key ``baseline``), then
-repacked with fixed member times so that two runs are byte-identical; description tracks add
-one float32 ``<shape_id>.desc.npy`` per shape (``numpy.save``) during the repack, because the
-shared writer has no descriptor argument yet.  Wall-clock timings are returned, not written,
-for the same reason.
+(``.pts`` / ``.regions``, float32 ``<shape_id>.desc.npy`` for description tracks, and the
+manifest with provenance under the key ``baseline``), then repacked with fixed member times so
+that two runs are byte-identical.  Wall-clock timings are returned, not written, for the same
+reason.
 """
 
 from __future__ import annotations
 
-import io
-import json
 import os
 import time
 import zipfile
@@ -161,19 +158,14 @@ def write_submission(out: str | os.PathLike[str], track: str, method: str,
     raw = out_p.with_name(out_p.name + ".raw")
     points = {r.shape_id: r.points for r in results if r.points is not None}
     regions = {r.shape_id: r.regions for r in results if r.regions is not None}
+    descriptors = {r.shape_id: r.descriptors for r in results if r.descriptors is not None}
     write_bundle(raw, track, method, points=points or None, regions=regions or None,
-                 extra_manifest={"baseline": provenance})
+                 descriptors=descriptors or None, extra_manifest={"baseline": provenance})
     members: dict[str, bytes] = {}
     with zipfile.ZipFile(raw) as z:
         for name in z.namelist():
             members[name] = z.read(name)
     raw.unlink()
-    for r in results:
-        if r.descriptors is not None:
-            buf = io.BytesIO()
-            np.save(buf, r.descriptors, allow_pickle=False)
-            members[f"{r.shape_id}.desc.npy"] = buf.getvalue()
-    json.loads(members[MANIFEST_NAME])  # the writer's manifest must stay valid JSON
     tmp = out_p.with_name(out_p.name + ".tmp")
     with zipfile.ZipFile(tmp, "w") as z:
         for name in [MANIFEST_NAME] + sorted(n for n in members if n != MANIFEST_NAME):
