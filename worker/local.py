@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import IO
 
 from app.config import Settings
+from app.services import dispatch
 
 
 def settings_env(settings: Settings) -> dict[str, str]:
@@ -35,6 +36,7 @@ def settings_env(settings: Settings) -> dict[str, str]:
 
 def start(settings: Settings, *, beat: bool = True, extra_env: Mapping[str, str] | None = None,
           loglevel: str = "warning", log: IO[bytes] | None = None) -> subprocess.Popen[bytes]:
+    dispatch.prepare_broker(settings)
     env = {**os.environ, **settings_env(settings), **dict(extra_env or {})}
     cmd = [sys.executable, "-m", "app.cli", "worker", "--loglevel", loglevel]
     if beat:

@@ -8,6 +8,7 @@ task never sees a row that does not exist.  Every send carries ``expires``.
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -52,6 +53,25 @@ def broker_transport_options(settings: Settings) -> dict[str, Any]:
     if settings.broker_url.startswith("sqla+sqlite"):
         return {"connect_args": {"timeout": 30}}
     return {}
+
+
+def prepare_broker(settings: Settings) -> None:
+    """Create kombu's tables of the SQLAlchemy transport once, before processes race to.
+
+    Each process runs ``create_all`` on its first connection; two doing it at the same time
+    on SQLite can fail with "table kombu_queue already exists".
+    """
+    if not settings.broker_url.startswith("sqla+"):
+        return
+    from kombu import Connection
+
+    with warnings.catch_warnings(), Connection(
+            settings.broker_url, transport_options=broker_transport_options(settings)) as conn:
+        # kombu's models use lazy="noload", deprecated in SQLAlchemy 2.1
+        warnings.filterwarnings("ignore", "The ``noload`` loader strategy", DeprecationWarning)
+        channel = conn.default_channel
+        for q in QUEUES:
+            channel.queue_declare(queue=q)
 
 
 def celery_sender(settings: Settings) -> Sender:
