@@ -204,6 +204,36 @@ def run_score(ctx: Context, score_id: int, attempt: int) -> str:
         return "failed"
 
 
+def run_baseline(ctx: Context, benchmark_id: int, name: str) -> str:
+    """Run a registered baseline on the benchmark's public shapes and submit it (B6)."""
+    from app.services import baselines, uploads
+    from evaluation.methods import registry
+    from evaluation.methods.runner import run_baseline as run_method
+
+    with ctx.session() as s:
+        bench = s.get(Benchmark, benchmark_id)
+        assert bench is not None
+        if baselines.exists(s, benchmark_id, name):
+            return "noop"
+        s.expunge(bench)
+    bench_dir, _ = ctx.benchmark(bench)
+    with tempfile.TemporaryDirectory(dir=ctx.settings.staging_dir) as tmp:
+        out = Path(tmp) / f"{name}.zip"
+        run_method(registry.get(name), bench_dir.root, out, seed=0,
+                   cache_dir=ctx.settings.cache_dir / "methods")
+        with open(out, "rb") as f:
+            staged = uploads.stage(f, ctx.settings.staging_dir,
+                                   ctx.settings.max_upload_bytes_dense)
+        try:
+            with ctx.session() as s:
+                baselines.add_submission(s, ctx.storage, ctx.settings, bench.name, staged,
+                                         name)
+                s.commit()
+        finally:
+            staged.discard()
+    return "submitted"
+
+
 def run_reap(ctx: Context) -> dict[str, int]:
     with ctx.session() as s:
         report = scores.reap(s, ctx.settings)
@@ -225,6 +255,10 @@ def register(app: Celery, settings: Settings) -> Context:
     @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True, shared=False)
     def score(score_id: int, attempt: int) -> str:
         return run_score(ctx, int(score_id), int(attempt))
+
+    @app.task(name=dispatch.TASK_RUN_BASELINE, shared=False, acks_late=True)
+    def baseline(benchmark_id: int, name: str) -> str:
+        return run_baseline(ctx, int(benchmark_id), str(name))
 
     @app.task(name=dispatch.TASK_REAP, shared=False)
     def reap() -> dict[str, int]:

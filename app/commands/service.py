@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add = bsub.add_parser("add", help="register a built benchmark directory")
     add.add_argument("dir", metavar="DIR")
     add.add_argument("--name", help="name on the service (default: the manifest's name)")
+    add.add_argument("--baselines", nargs="?", const="all", metavar="NAMES",
+                     help="queue the baselines (comma-separated names, default all of the "
+                     "tracks the evaluator scores) to run and be scored by a worker")
     add.set_defaults(func=cmd_benchmark_add)
 
     c = sub.add_parser("submit", help="upload a submission to a server and wait for its score")
@@ -85,6 +88,27 @@ def _has_benchmark(settings: Any) -> bool:
         engine.dispose()
 
 
+def queue_baselines(settings: Any, benchmark_id: int, names: list[str] | None = None) -> int:
+    """Queue ``featbench.run_baseline`` for each baseline not yet scored (B6)."""
+    from app.db import make_engine, make_session_factory
+    from app.services import baselines, dispatch
+
+    if names is None:
+        from evaluation.evaluate import TABLE_KEYS
+        from evaluation.methods import registry
+
+        names = [n for n in registry.names() if registry.get(n).track in TABLE_KEYS]
+    engine = make_engine(settings)
+    try:
+        with make_session_factory(engine)() as session:
+            dispatch.bind(session, dispatch.celery_sender(settings))
+            n = baselines.enqueue_all(session, settings, benchmark_id, names)
+            session.commit()
+            return n
+    finally:
+        engine.dispose()
+
+
 def cmd_benchmark_add(args: argparse.Namespace) -> int:
     from app.config import get_settings
     from evaluation.errors import BenchmarkError
@@ -98,6 +122,12 @@ def cmd_benchmark_add(args: argparse.Namespace) -> int:
         return 1
     print(f"registered {row.name} v{row.version} ({row.n_shapes} shapes, "
           f"hash {row.benchmark_hash[:12]})")
+    if args.baselines:
+        names = None if args.baselines == "all" else args.baselines.split(",")
+        from app.services import dispatch
+
+        dispatch.prepare_broker(settings)
+        print(f"queued {queue_baselines(settings, row.id, names)} baseline run(s)")
     return 0
 
 
@@ -117,7 +147,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"first start: building the default benchmark in {out} (a few minutes)",
               file=sys.stderr)
         build(out, progress=True)
-        register_dir(settings, out)
+        row = register_dir(settings, out)
+        from app.services import dispatch
+
+        dispatch.prepare_broker(settings)
+        n = queue_baselines(settings, row.id)
+        print(f"queued {n} baseline run(s) for the embedded worker", file=sys.stderr)
     proc = None
     if settings.embedded_worker and not args.no_worker:
         proc = local.start(settings)

@@ -22,6 +22,7 @@ log = logging.getLogger("featbench.dispatch")
 
 TASK_SCORE = "featbench.score"
 TASK_REAP = "featbench.reap"
+TASK_RUN_BASELINE = "featbench.run_baseline"
 QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE = "score", "rescore", "maintenance"
 QUEUES = (QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE)
 

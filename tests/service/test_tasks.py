@@ -182,3 +182,33 @@ def test_celery_configuration(tmp_path: Path) -> None:
 def test_dispatch_names_match_the_worker(tmp_path: Path) -> None:
     app = make_celery(Settings(home=tmp_path))
     assert dispatch.TASK_SCORE in app.tasks and dispatch.TASK_REAP in app.tasks
+
+
+def test_baseline_runs_submits_and_ranks(client) -> None:  # type: ignore[no-untyped-def]
+    """B6: a baseline run by the worker is an organiser-owned, published, badged method."""
+    from app.services import baselines
+
+    settings = client.app.state.settings
+    ctx = tasks.Context(settings)
+    rec = Recorder()
+    ctx.sender = rec
+    try:
+        with ctx.session() as s:
+            bench_id = int(s.scalar(sa.select(sa.text("id")).select_from(sa.text("benchmark"))))
+            assert baselines.enqueue_all(s, settings, bench_id, ["random-20"]) == 1
+            s.commit()
+        [send] = rec.sent
+        assert (send.name, send.args, send.queue) == ("featbench.run_baseline",
+                                                      (bench_id, "random-20"), "rescore")
+        assert tasks.run_baseline(ctx, bench_id, "random-20") == "submitted"
+        score_send = rec.sent[-1]
+        assert score_send.name == "featbench.score"
+        assert tasks.run_score(ctx, *score_send.args) == "scored"
+        assert tasks.run_baseline(ctx, bench_id, "random-20") == "noop"  # already scored
+        with ctx.session() as s:
+            assert baselines.enqueue_all(s, settings, bench_id, ["random-20"]) == 0
+    finally:
+        ctx.close()
+    [row] = client.get("/api/v1/leaderboards/tiny/point-detection").json()["rows"]
+    assert (row["method"], row["is_baseline"], row["rank"]) == ("random-20", True, 1)
+    assert row["n_points"] == 20.0
