@@ -11,6 +11,7 @@ import logging
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import event
@@ -25,6 +26,9 @@ TASK_REAP = "featbench.reap"
 TASK_RUN_BASELINE = "featbench.run_baseline"
 QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE = "score", "rescore", "maintenance"
 QUEUES = (QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE)
+
+#: ``enqueued_at`` of a queued score whose message could not be sent.
+UNSENT_AT = datetime(2000, 1, 1, tzinfo=UTC)
 
 _PENDING = "featbench_pending_sends"
 _SENDER = "featbench_sender"
@@ -126,8 +130,25 @@ def _flush_sends(session: Session) -> None:
     for s in pending:
         try:
             sender(s)  # type: ignore[misc]
-        except Exception:  # the row is committed; the reaper re-sends queued work (L4)
+        except Exception:  # the row is committed: let the reaper's next pass re-send it
             log.exception("could not send %s%s after commit", s.name, s.args)
+            if s.name == TASK_SCORE:
+                _mark_unsent(session, *s.args)
+
+
+def _mark_unsent(session: Session, score_id: int, attempt: int) -> None:
+    """Back-date ``enqueued_at`` so the reaper treats the message as expired (L4)."""
+    from sqlalchemy import update
+
+    from app.models import Score, State
+
+    try:
+        with session.get_bind().begin() as conn:
+            conn.execute(update(Score).where(Score.id == score_id, Score.attempt == attempt,
+                                             Score.state == State.queued)
+                         .values(enqueued_at=UNSENT_AT))
+    except Exception:  # still found by the reaper once TASK_EXPIRES_S has passed
+        log.exception("could not mark score %s as unsent", score_id)
 
 
 @event.listens_for(Session, "after_soft_rollback")

@@ -207,3 +207,25 @@ def test_upload_limits_413_and_nothing_left(small_limits: TestClient, make_submi
     assert r.status_code == 413 and "point-detection uploads are limited" in r.text
     assert list(staging.iterdir()) == []
     assert _count(c, Submission) == 0
+
+
+def test_failed_send_is_resent_by_the_reaper(client: TestClient, recorder: Recorder,
+                                             make_submission) -> None:
+    """L4/L7: the broker is down at commit time; the submission is kept and re-sent."""
+    from app.services import scores
+
+    def down(_s: dispatch.Send) -> None:
+        raise ConnectionError("broker unreachable")
+
+    h = signup(client, "a@x.org")
+    client.app.state.sender = down  # type: ignore[attr-defined]
+    r = upload(client, h, make_submission())
+    assert r.status_code == 202 and r.json()["status"] == "queued"
+    factory = client.app.state.session_factory  # type: ignore[attr-defined]
+    with factory() as s:
+        row = s.scalar(sa.select(Score))
+        assert row.enqueued_at == dispatch.UNSENT_AT
+        dispatch.bind(s, recorder)
+        report = scores.reap(s, client.app.state.settings)  # type: ignore[attr-defined]
+        s.commit()
+    assert report.resent == 1 and [m.args for m in recorder.sent] == [(row.id, 1)]
