@@ -42,6 +42,13 @@ def _public(session: SessionDep, sub: submissions.Submission) -> SubmissionPubli
         protocol=score.protocol, created_at=sub.created_at.isoformat())
 
 
+@router.get("/submissions", response_model=list[SubmissionPublic])
+def my_submissions(user: CurrentUser, session: SessionDep) -> list[SubmissionPublic]:
+    """The caller's latest 100 submissions, newest first (``result`` omitted: fetch one)."""
+    return [_public(session, sub).model_copy(update={"result": None})
+            for sub in submissions.mine(session, user)]
+
+
 @router.get("/submissions/{submission_id}", response_model=SubmissionPublic,
             responses={404: {"model": ErrorBody}})
 def get_submission(submission_id: int, user: CurrentUser,

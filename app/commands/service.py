@@ -41,6 +41,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                      "tracks the evaluator scores) to run and be scored by a worker")
     add.set_defaults(func=cmd_benchmark_add)
 
+    u = sub.add_parser("user", help="manage accounts (organiser)")
+    usub = u.add_subparsers(dest="user_command", metavar="ACTION")
+    ua = usub.add_parser("add", help="create an account; the password is read from "
+                         "FEATBENCH_PASSWORD or prompted")
+    ua.add_argument("email")
+    ua.add_argument("--name", default="")
+    ua.add_argument("--organiser", action="store_true", help="with the organiser role")
+    ua.set_defaults(func=cmd_user_add)
+
     c = sub.add_parser("submit", help="upload a submission to a server and wait for its score")
     c.add_argument("submission", metavar="SUBMISSION")
     c.add_argument("--server", required=True, metavar="URL")
@@ -128,6 +137,34 @@ def cmd_benchmark_add(args: argparse.Namespace) -> int:
 
         dispatch.prepare_broker(settings)
         print(f"queued {queue_baselines(settings, row.id, names)} baseline run(s)")
+    return 0
+
+
+def cmd_user_add(args: argparse.Namespace) -> int:
+    import getpass
+    import os
+
+    from app.config import get_settings
+    from app.db import make_engine, make_session_factory
+    from app.models import Role
+    from app.services import users
+    from app.services.errors import ServiceError
+
+    settings = get_settings()
+    _prepare(settings)
+    password = os.environ.get("FEATBENCH_PASSWORD") or getpass.getpass("password: ")
+    engine = make_engine(settings)
+    try:
+        with make_session_factory(engine)() as session:
+            user = users.create_user(session, args.email, password, args.name,
+                                     Role.organiser if args.organiser else Role.participant)
+            session.commit()
+    except ServiceError as exc:
+        print(f"featbench: {exc.message}", file=sys.stderr)
+        return 1
+    finally:
+        engine.dispose()
+    print(f"created {user.role} {user.email} (id {user.id})")
     return 0
 
 

@@ -109,6 +109,11 @@ def for_user(session: Session, user: User, submission_id: int) -> Submission:
     return sub
 
 
+def mine(session: Session, user: User, limit: int = 100) -> list[Submission]:
+    return list(session.scalars(select(Submission).where(Submission.user_id == user.id)
+                                .order_by(Submission.id.desc()).limit(limit)))
+
+
 def current_score(session: Session, sub: Submission) -> Score | None:
     return session.scalar(select(Score).where(Score.submission_id == sub.id)
                           .order_by(Score.id.desc()).limit(1))

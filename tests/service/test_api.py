@@ -128,6 +128,9 @@ def test_other_users_get_404(client: TestClient, make_submission) -> None:
     r = client.get(f"/api/v1/submissions/{sid}", headers=other)
     assert r.status_code == 404 and r.json()["error"]["message"] == f"no submission {sid}"
     assert client.get(f"/api/v1/submissions/{sid + 1}", headers=other).status_code == 404
+    assert client.get("/api/v1/submissions", headers=other).json() == []
+    [mine] = client.get("/api/v1/submissions", headers=owner).json()
+    assert (mine["id"], mine["status"], mine["result"]) == (sid, "queued", None)
     assert client.post(f"/api/v1/submissions/{sid}/cancel", headers=other).status_code == 404
     r = client.post(f"/api/v1/submissions/{sid}/cancel", headers=owner)
     assert r.json()["status"] == "cancelled"

@@ -24,6 +24,7 @@ ROUTES = {
     ("GET", "/api/v1/benchmarks/{name}"),
     ("GET", "/api/v1/benchmarks/{name}/download"),
     ("POST", "/api/v1/submissions"),
+    ("GET", "/api/v1/submissions"),
     ("GET", "/api/v1/submissions/{submission_id}"),
     ("POST", "/api/v1/submissions/{submission_id}/cancel"),
     ("GET", "/api/v1/me/quota"),

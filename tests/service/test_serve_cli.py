@@ -45,6 +45,11 @@ def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submissi
     again = _cli(env, "benchmark", "add", str(tiny_bench))
     assert again.stdout.split(",")[0] == added.stdout.split(",")[0]  # same hash: no new version
 
+    made = _cli({**env, "FEATBENCH_PASSWORD": PASSWORD}, "user", "add", "o@x.org", "--organiser")
+    assert made.returncode == 0 and made.stdout.startswith("created organiser o@x.org"), made
+    dup = _cli({**env, "FEATBENCH_PASSWORD": PASSWORD}, "user", "add", "O@x.org")
+    assert dup.returncode == 1 and "exists" in dup.stderr
+
     port = _free_port()
     log = open(tmp_path / "serve.log", "wb")  # noqa: SIM115
     serve = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(port)],
@@ -66,6 +71,8 @@ def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submissi
         assert r.status_code == 201
         token = httpx.post(f"{base}/tokens", json={"email": "a@x.org", "password": PASSWORD}
                            ).json()["token"]
+        assert httpx.post(f"{base}/tokens", json={"email": "o@x.org", "password": PASSWORD}
+                          ).status_code == 201
         t0 = time.monotonic()
         done = _cli(env, "submit", str(make_submission()), "--server", f"http://127.0.0.1:{port}",
                     "--token", token, "--timeout", "90", "--publish")
