@@ -57,6 +57,12 @@ class Settings(BaseSettings):
     #: can kill a worker mid-task.  Always 0 in deployments.
     debug_score_delay_s: float = Field(0.0, ge=0)
 
+    # Rate limits per minute (A6); 0 disables one.
+    rate_login_per_ip: int = Field(10, ge=0)
+    rate_login_per_account: int = Field(10, ge=0)
+    rate_api_per_token: int = Field(120, ge=0)
+    rate_api_anonymous: int = Field(30, ge=0)
+
     # Embedded mode (featbench serve).
     embedded_worker: bool = True
     build_default_benchmark: bool = True

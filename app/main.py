@@ -4,15 +4,17 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from app.api import accounts, benchmarks, leaderboards, submissions
+from app.api.deps import api_rate
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
+from app.ratelimit import Limiter
 from app.schemas import Health
 from app.services import dispatch
 from app.services.errors import ServiceError
@@ -61,12 +63,16 @@ def create_app(settings: Settings | None = None,
     def health() -> Health:
         return Health(status="ok")
 
+    app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, leaderboards.router):
-        app.include_router(r, prefix=API)
+        app.include_router(r, prefix=API, dependencies=[Depends(api_rate)])
 
     @app.exception_handler(ServiceError)
     async def _service(_: Request, exc: ServiceError) -> JSONResponse:
-        return error(exc.status, exc.code, exc.message, **exc.details)
+        resp = error(exc.status, exc.code, exc.message, **exc.details)
+        if "retry_after" in exc.details:
+            resp.headers["Retry-After"] = str(exc.details["retry_after"])
+        return resp
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

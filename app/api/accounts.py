@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
-from app.api.deps import SessionDep
+from app.api.deps import SessionDep, SettingsDep, login_rate
 from app.schemas import TokenCreate, TokenPublic, UserCreate, UserPublic
 from app.services import users
 
@@ -19,7 +19,9 @@ def create_user(body: UserCreate, session: SessionDep) -> UserPublic:
 
 
 @router.post("/tokens", status_code=201, response_model=TokenPublic)
-def create_token(body: TokenCreate, session: SessionDep) -> TokenPublic:
+def create_token(body: TokenCreate, request: Request, session: SessionDep,
+                 settings: SettingsDep) -> TokenPublic:
+    login_rate(request, settings, body.email)
     user = users.authenticate(session, body.email, body.password)
     token = users.issue_token(session, user)
     session.commit()

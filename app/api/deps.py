@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
+from app.auth import token_digest
 from app.config import Settings
 from app.models import User
 from app.services import dispatch, users
@@ -45,3 +46,23 @@ def current_user(request: Request, session: SessionDep) -> User:
 
 
 CurrentUser = Annotated[User, Depends(current_user)]
+
+
+def client_ip(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
+
+
+def api_rate(request: Request, settings: SettingsDep) -> None:
+    """120/min per token, 30/min per anonymous IP (A6); a dependency of every router."""
+    scheme, _, token = request.headers.get("authorization", "").partition(" ")
+    limiter = request.app.state.limiter
+    if scheme.lower() == "bearer" and token:
+        limiter.check(f"token:{token_digest(token.strip())}", settings.rate_api_per_token)
+    else:
+        limiter.check(f"anon:{client_ip(request)}", settings.rate_api_anonymous)
+
+
+def login_rate(request: Request, settings: SettingsDep, email: str) -> None:
+    limiter = request.app.state.limiter
+    limiter.check(f"login-ip:{client_ip(request)}", settings.rate_login_per_ip)
+    limiter.check(f"login-account:{email.strip().lower()}", settings.rate_login_per_account)

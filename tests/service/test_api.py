@@ -232,3 +232,61 @@ def test_failed_send_is_resent_by_the_reaper(client: TestClient, recorder: Recor
         report = scores.reap(s, client.app.state.settings)  # type: ignore[attr-defined]
         s.commit()
     assert report.resent == 1 and [m.args for m in recorder.sent] == [(row.id, 1)]
+
+
+def test_rate_limits_429_with_retry_after(registered, recorder: Recorder) -> None:
+    from app.main import create_app
+    from app.ratelimit import Limiter, MemoryCounter
+
+    s = registered.model_copy(update={"rate_api_anonymous": 3, "rate_login_per_account": 2,
+                                      "rate_login_per_ip": 100, "rate_api_per_token": 100})
+    app = create_app(s, sender=recorder)
+    with TestClient(app) as c:
+        codes = [c.get("/api/v1/benchmarks").status_code for _ in range(4)]
+        assert codes == [200, 200, 200, 429]
+        r = c.get("/api/v1/benchmarks")
+        assert r.json()["error"]["code"] == "rate_limited"
+        assert 1 <= int(r.headers["Retry-After"]) <= 60
+        app.state.limiter = Limiter(s, MemoryCounter())  # a fresh minute
+        h = signup(c, "a@x.org")  # 1 anonymous + 1 login
+        bad = {"email": "A@x.org", "password": "wrong password"}
+        assert c.post("/api/v1/tokens", json=bad).status_code == 401
+        assert c.post("/api/v1/tokens", json=bad).status_code == 429  # per account, any case
+        assert c.get("/api/v1/submissions", headers=h).status_code == 200  # token budget
+    app.state.engine.dispose()
+
+
+def test_limiter_windows() -> None:
+    from app.config import Settings
+    from app.ratelimit import Limiter, MemoryCounter, RateLimited
+
+    lim = Limiter(Settings(home=Path("/nonexistent")), MemoryCounter())
+    lim.check("k", 1, now=120.0)
+    with pytest.raises(RateLimited) as exc:
+        lim.check("k", 1, now=150.5)
+    assert exc.value.details == {"retry_after": 30}
+    lim.check("k", 1, now=180.0)  # the next window
+    lim.check("k", 0, now=180.0)  # 0 disables
+
+
+def test_redis_counter_is_shared() -> None:
+    """Two API processes share counters through Redis (here: two counters, one prefix)."""
+    import uuid
+
+    import redis
+
+    from app.ratelimit import RedisCounter
+
+    prefix = f"fbtest-{uuid.uuid4().hex[:12]}:"
+    try:
+        redis.Redis(host="127.0.0.1", socket_connect_timeout=2).ping()
+    except redis.RedisError:
+        pytest.skip("Redis is not reachable on 127.0.0.1:6379 (./dev test starts it)")
+    a = RedisCounter("redis://127.0.0.1:6379/0", prefix)
+    b = RedisCounter("redis://127.0.0.1:6379/0", prefix)
+    try:
+        assert [a.hit("k", 7), b.hit("k", 7), a.hit("k", 8)] == [1, 2, 1]
+    finally:
+        r = redis.Redis(host="127.0.0.1")
+        for key in r.scan_iter(f"{prefix}*"):
+            r.delete(key)

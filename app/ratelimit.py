@@ -1,0 +1,73 @@
+"""Request rate limits (platform.md A6): fixed one-minute windows, 429 with Retry-After.
+
+Counters live in memory in embedded mode and in Redis (the broker's server, under
+BROKER_PREFIX) otherwise, so several API processes share them.  A limit of 0 disables it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Protocol
+
+from app.config import Settings
+from app.services.errors import ServiceError
+
+WINDOW_S = 60
+
+
+class RateLimited(ServiceError):
+    status, code = 429, "rate_limited"
+
+
+class Counter(Protocol):
+    def hit(self, key: str, window: int) -> int: ...
+
+
+class MemoryCounter:
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: dict[tuple[str, int], int] = {}
+
+    def hit(self, key: str, window: int) -> int:
+        with self._lock:
+            if len(self._counts) > 100_000:  # drop past windows
+                self._counts = {k: v for k, v in self._counts.items() if k[1] >= window}
+            n = self._counts.get((key, window), 0) + 1
+            self._counts[(key, window)] = n
+            return n
+
+
+class RedisCounter:
+    def __init__(self, url: str, prefix: str):
+        import redis
+
+        self._r = redis.Redis.from_url(url, socket_timeout=2)
+        self._prefix = prefix
+
+    def hit(self, key: str, window: int) -> int:
+        k = f"{self._prefix}ratelimit:{key}:{window}"
+        pipe = self._r.pipeline()
+        pipe.incr(k)
+        pipe.expire(k, WINDOW_S * 2)
+        return int(pipe.execute()[0])
+
+
+class Limiter:
+    def __init__(self, settings: Settings, counter: Counter | None = None):
+        self.settings = settings
+        if counter is None:
+            counter = (RedisCounter(settings.broker_url, settings.broker_prefix)
+                       if settings.broker_is_redis else MemoryCounter())
+        self.counter = counter
+
+    def check(self, key: str, limit: int, now: float | None = None) -> None:
+        """Count one request for ``key``; raise :class:`RateLimited` past ``limit``/minute."""
+        if limit <= 0:
+            return
+        now = time.time() if now is None else now
+        window = int(now // WINDOW_S)
+        if self.counter.hit(key, window) > limit:
+            retry = max(1, math.ceil((window + 1) * WINDOW_S - now))
+            raise RateLimited(f"too many requests; retry in {retry} s", retry_after=retry)
