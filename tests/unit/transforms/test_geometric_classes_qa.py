@@ -4,7 +4,7 @@ topology on the built-in human, and view/rasterize on TOSCA michael0."""
 from __future__ import annotations
 
 import pytest
-from conftest import TOSCA
+from tests.unit.transforms.conftest import TOSCA
 
 from evaluation.builtin import human_null
 from evaluation.datasets import seed_entropy, shape_rng

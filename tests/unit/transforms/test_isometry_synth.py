@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import star_mesh
+from tests.unit.transforms.conftest import star_mesh
 
 from evaluation.builtin import human_null
 from evaluation.transforms import common
