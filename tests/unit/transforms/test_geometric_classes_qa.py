@@ -4,13 +4,13 @@ topology on the built-in human, and view/rasterize on TOSCA michael0."""
 from __future__ import annotations
 
 import pytest
-from tests.unit.transforms.conftest import TOSCA
 
 from evaluation.builtin import human_null
 from evaluation.datasets import seed_entropy, shape_rng
 from evaluation.io.meshes import load_mesh
 from evaluation.transforms import qa, registry
 from evaluation.transforms.base import NullContext
+from tests.unit.transforms.conftest import TOSCA
 
 
 @pytest.fixture(scope="module")

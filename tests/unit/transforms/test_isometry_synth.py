@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.unit.transforms.conftest import star_mesh
 
 from evaluation.builtin import human_null
 from evaluation.transforms import common
 from evaluation.transforms import isometry_synth as iso
 from evaluation.transforms.base import NullContext
+from tests.unit.transforms.conftest import star_mesh
 
 
 @pytest.fixture(scope="module")
