@@ -47,8 +47,8 @@ MOLLIFY = 1e-5
 SIGMA = -1e-8
 #: Eigenvalues at most this fraction of the largest are the constant modes and are dropped.
 ZERO_EVAL = 1e-8
-#: Below this many valid vertices a dense generalised eigensolver is used instead of eigsh.
-DENSE_BELOW = 800
+#: Below this many valid vertices (or 2K + 10) a dense generalised eigensolver replaces eigsh.
+DENSE_BELOW = 200
 
 #: Counters for the current shape (fallbacks, guards); the runner resets and reads them.
 STATS: dict[str, int] = {}
@@ -373,11 +373,10 @@ def _compute(md: MeshData, k: int) -> Eigenpairs:
     lap, mass = robust_laplacian.mesh_laplacian(v, faces, mollify_factor=MOLLIFY)
     n_comp = len(np.unique(md.components[vid]))
     want = min(k + n_comp, len(vid) - 1)
-    if len(vid) < DENSE_BELOW:
+    if len(vid) < max(DENSE_BELOW, 2 * want + 10):
         from scipy.linalg import eigh
 
-        evals, evecs = eigh(lap.toarray(), mass.toarray())
-        evals, evecs = evals[: want + 1], evecs[:, : want + 1]
+        evals, evecs = eigh(lap.toarray(), mass.toarray(), subset_by_index=[0, want])
     else:
         seed = int(md.hash[:16], 16)
         v0 = np.random.default_rng(seed).standard_normal(len(vid))
