@@ -15,8 +15,12 @@ router = APIRouter(tags=["leaderboards"])
 
 @router.get("/leaderboards/{benchmark}/{track}", response_model=None)
 def get_board(benchmark: str, track: str, session: SessionDep,
-              format: Literal["json", "csv"] = "json") -> Any:
-    data = leaderboards.board(session, benchmark, track)
+              format: Literal["json", "csv", "latex"] = "json", sort: str = "rank",
+              order: Literal["asc", "desc"] = "asc") -> Any:
+    """Ranked rows (B5); ``sort``/``order`` reorder them server-side (B3)."""
+    data = leaderboards.sort_rows(leaderboards.board(session, benchmark, track), sort, order)
     if format == "csv":
         return PlainTextResponse(leaderboards.to_csv(data), media_type="text/csv")
+    if format == "latex":
+        return PlainTextResponse(leaderboards.to_latex(data), media_type="application/x-tex")
     return data

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from app.models import Method, Score, State, Submission
 from app.services import benchmarks
-from app.services.errors import NotFound
+from app.services.errors import NotFound, ServiceError
 from evaluation.protocol import PROTOCOL
 from evaluation.version import EVALUATOR_VERSION
 
@@ -82,6 +82,60 @@ def rank(rows: list[dict[str, Any]], key: str, higher: bool) -> list[dict[str, A
         prev = out[i - 1] if i else None
         r["rank"] = prev["rank"] if prev is not None and shown(prev) == shown(r) else i + 1
     return out
+
+
+SORTABLE = ("rank", "method", "headline", "kappa", "n_points", "date")
+
+
+def sort_rows(data: dict[str, Any], sort: str = "rank", order: str = "asc") -> dict[str, Any]:
+    """Order rows by a column (B3: server-side); the ranks themselves do not change."""
+    classes = {c for r in data["rows"] for c in r["per_class"]}
+    if sort not in SORTABLE and sort not in classes:
+        raise ServiceError(f"cannot sort by {sort!r}", allowed=[*SORTABLE, *sorted(classes)])
+
+    def key(r: dict[str, Any]) -> tuple[bool, Any]:
+        v = r["per_class"].get(sort) if sort in classes else r.get(sort)
+        return (v is None, v if v is not None else 0)
+
+    rows = sorted(data["rows"], key=key, reverse=order == "desc")
+    if order == "desc":  # keep missing values last either way
+        rows = [r for r in rows if key(r)[0] is False] + [r for r in rows if key(r)[0]]
+    return {**data, "rows": rows}
+
+
+def _classes(data: dict[str, Any]) -> list[str]:
+    return sorted({c for r in data["rows"] for c in r["per_class"]})
+
+
+def _tex(text: object) -> str:
+    out = str(text).replace("\\", "\0")
+    for a, b in (("&", r"\&"), ("%", r"\%"), ("#", r"\#"), ("_", r"\_"), ("$", r"\$"),
+                 ("{", r"\{"), ("}", r"\}")):
+        out = out.replace(a, b)
+    return out.replace("\0", r"\textbackslash{}")
+
+
+def _num(v: float | None) -> str:
+    return "--" if v is None else f"{v:.2f}"
+
+
+def to_latex(data: dict[str, Any]) -> str:
+    """A booktabs table stating protocol, evaluator version and benchmark hash (B8)."""
+    classes = _classes(data)
+    head = ["Rank", "Method", "Headline", r"$\kappa$", r"\#points", *map(_tex, classes)]
+    lines = [f"% featbench board: {_tex(data['benchmark'])} v{data['benchmark_version']}, "
+             f"{data['track']}; protocol {data['protocol']}; evaluator "
+             f"{data['evaluator_version']}; benchmark {data['benchmark_hash']}",
+             r"\begin{tabular}{rl" + "r" * (len(head) - 2) + "}", r"\toprule",
+             " & ".join(head) + r" \\", r"\midrule"]
+    for r in data["rows"]:
+        name = _tex(r["method"]) + (r" (baseline)" if r["is_baseline"] else "")
+        cells = [str(r["rank"]), name, _num(r["headline"]), _num(r["kappa"]),
+                 "--" if r["n_points"] is None else f"{r['n_points']:.1f}",
+                 *(_num(r["per_class"].get(c)) for c in classes)]
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
 
 
 def to_csv(data: dict[str, Any]) -> str:

@@ -212,3 +212,45 @@ def test_baseline_runs_submits_and_ranks(client) -> None:  # type: ignore[no-unt
     [row] = client.get("/api/v1/leaderboards/tiny/point-detection").json()["rows"]
     assert (row["method"], row["is_baseline"], row["rank"]) == ("random-20", True, 1)
     assert row["n_points"] == 20.0
+
+
+def test_board_ranks_sorts_and_exports(client, make_submission) -> None:  # type: ignore[no-untyped-def]
+    """B3-B5, B8 on scored rows: kappa ranking, server-side sort, CSV and LaTeX exports."""
+    settings = client.app.state.settings
+    settings.max_active = 3
+    ctx = tasks.Context(settings)
+    ctx.sender = Recorder()
+    h = signup(client, "a@x.org")
+    try:
+        for name, seed in (("oracle_a", 1), ("oracle_b", 2), ("hidden", 3)):
+            publish = "false" if name == "hidden" else "true"
+            assert upload(client, h, make_submission(name, seed, n=6 + seed),
+                          publish=publish).status_code == 202
+        with ctx.session() as s:
+            ids = list(s.scalars(sa.select(Score.id).order_by(Score.id)))
+        assert [tasks.run_score(ctx, i, 1) for i in ids] == ["scored"] * 3
+    finally:
+        ctx.close()
+    url = "/api/v1/leaderboards/tiny/point-detection"
+    board = client.get(url).json()
+    assert board["ranking_key"] == "kappa" and board["higher_is_better"] is True
+    # both perfect: equal kappa shares rank 1, fewer points first; private methods not shown
+    rows = board["rows"]
+    assert [(r["method"], r["rank"]) for r in rows] == [("oracle_a", 1), ("oracle_b", 1)]
+    assert rows[0]["n_points"] < rows[1]["n_points"]
+    desc = client.get(url, params={"sort": "n_points", "order": "desc"}).json()
+    assert [r["method"] for r in desc["rows"]] == ["oracle_b", "oracle_a"]
+    bad = client.get(url, params={"sort": "password_hash"})
+    assert bad.status_code == 400 and "cannot sort" in bad.json()["error"]["message"]
+    csv_lines = client.get(url, params={"format": "csv"}).text.splitlines()
+    assert csv_lines[0] == ("rank,method,is_baseline,headline,kappa,n_points,holes,noise,"
+                            "evaluator_version,date")
+    assert csv_lines[1].startswith(f"1,oracle_a,False,100.0,100.0,{rows[0]['n_points']},"
+                                   "100.0,100.0,")
+    tex = client.get(url, params={"format": "latex"}).text.splitlines()
+    assert tex[0].startswith("% featbench board: tiny v1, point-detection; protocol featbench-1")
+    assert tex[1:4] == [r"\begin{tabular}{rlrrrrr}", r"\toprule",
+                        r"Rank & Method & Headline & $\kappa$ & \#points & holes & noise \\"]
+    assert tex[5] == (r"1 & oracle\_a & 100.00 & 100.00 & " f"{rows[0]['n_points']:.1f}"
+                      r" & 100.00 & 100.00 \\")
+    assert tex[-2:] == [r"\bottomrule", r"\end{tabular}"]
