@@ -113,7 +113,7 @@ def _exact_pass(pd: PairDistances, labels: PairLabels, counter: NegativeCounter
         a, b = np.searchsorted(nr, [r0, r1])
         keep = np.ones(e.shape, dtype=bool)
         keep[nr[a:b] - r0, nc[a:b]] = False
-        counter.add(e[keep])
+        counter.add(e[keep], finite=not need_top)
     n_fv, n_gv = pd.row_norms_valid()
     both = pd.f_valid[prow] & g_valid[pcol]
     count = n_fv * n_gv - int(both.sum())

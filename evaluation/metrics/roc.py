@@ -51,24 +51,27 @@ class NegativeCounter:
         self._fin = fin
         self._has_inf = len(fin) < k
         if len(fin):
-            # t(x) = clip(floor((x - a) s), -1, G) is monotone in x, so a bucket holding no
-            # t(u_i) lies strictly between two positive values: all its x share one rank
+            # the bucket map t(x) is monotone in x, so a bucket holding no t(u_i) lies
+            # strictly between two positive values: all its x share one rank
             self._a = float(fin[0])
             span = float(fin[-1]) - self._a
             s = (self.N_BUCKETS - 1) / span if span > 0 else 1.0
             self._s = s if np.isfinite(s) else 1.0
             tu = self._bucket(fin)
+            # rank of a clear bucket b: #u with t(u) < b
             self._rank = np.searchsorted(tu, np.arange(self.N_BUCKETS + 2), side="left")
             self._has_u = np.bincount(tu, minlength=self.N_BUCKETS + 2) > 0
 
     def _bucket(self, x: FloatArray) -> npt.NDArray[np.int64]:
-        t = (x - self._a) * self._s
-        np.floor(t, out=t)
-        np.clip(t, -1.0, float(self.N_BUCKETS), out=t)
-        return t.astype(np.int64) + 1  # 0 .. G + 1
+        # monotone non-decreasing in x (rounded affine map, clip, truncation): that is all
+        # the exactness argument needs; 0 and G + 1 collect the values out of range
+        t = x * self._s
+        t += 1.0 - self._a * self._s
+        np.clip(t, 0.0, float(self.N_BUCKETS + 1), out=t)
+        return t.astype(np.int64)
 
-    def add(self, negatives: npt.ArrayLike) -> None:
-        """Count a block of negative distances (may contain +inf)."""
+    def add(self, negatives: npt.ArrayLike, *, finite: bool = False) -> None:
+        """Count a block of negative distances (may contain +inf unless ``finite``)."""
         x = np.asarray(negatives, dtype=np.float64).ravel()
         if not len(x):
             return
@@ -76,29 +79,30 @@ class NegativeCounter:
         self.n_negatives += len(x)
         if k == 0:
             return
-        inf = np.isinf(x)
-        n_inf = int(np.count_nonzero(inf))
-        if n_inf:
-            x = x[~inf]
-            if self._has_inf:  # ties with the +inf positives
-                self._hist_left[k - 1] += n_inf
-                self._hist_right[k] += n_inf
-            else:
-                self._hist_left[k] += n_inf
-                self._hist_right[k] += n_inf
-        if not len(x):
-            return
+        if not finite:
+            inf = np.isinf(x)
+            n_inf = int(np.count_nonzero(inf))
+            if n_inf:
+                x = x[~inf]
+                if self._has_inf:  # ties with the +inf positives
+                    self._hist_left[k - 1] += n_inf
+                    self._hist_right[k] += n_inf
+                else:
+                    self._hist_left[k] += n_inf
+                    self._hist_right[k] += n_inf
+            if not len(x):
+                return
         if not len(self._fin):  # every positive is +inf: all finite x rank 0
             self._hist_left[0] += len(x)
             self._hist_right[0] += len(x)
             return
         t = self._bucket(x)
-        amb = self._has_u[t]
-        clear = np.bincount(t[~amb], minlength=self.N_BUCKETS + 2)
-        ranks = np.bincount(self._rank, weights=clear, minlength=k + 1).astype(np.int64)
+        per_bucket = np.bincount(t, minlength=self.N_BUCKETS + 2)
+        per_bucket[self._has_u] = 0  # those are ranked one by one below
+        ranks = np.bincount(self._rank, weights=per_bucket, minlength=k + 1).astype(np.int64)
         self._hist_left += ranks
         self._hist_right += ranks
-        xa = x[amb]
+        xa = x[self._has_u[t]]
         if len(xa):
             fin = self._fin
             left = np.searchsorted(fin, xa, side="left")
