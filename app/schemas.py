@@ -79,6 +79,7 @@ class SubmissionPublic(BaseModel):
     evaluator_version: str
     protocol: str
     created_at: str
+    rescorable: bool = True
 
 
 class Quota(BaseModel):
@@ -88,3 +89,8 @@ class Quota(BaseModel):
     active: int
     max_active: int
     resets_at: str
+
+
+class RescoreReport(BaseModel):
+    benchmark: str
+    queued: int

@@ -10,9 +10,9 @@ from sqlalchemy.orm import Session
 
 from app.auth import token_digest
 from app.config import Settings
-from app.models import User
+from app.models import Role, User
 from app.services import dispatch, users
-from app.services.errors import Unauthorized
+from app.services.errors import Forbidden, Unauthorized
 from app.storage import Storage
 
 
@@ -46,6 +46,15 @@ def current_user(request: Request, session: SessionDep) -> User:
 
 
 CurrentUser = Annotated[User, Depends(current_user)]
+
+
+def organiser(user: CurrentUser) -> User:
+    if user.role != Role.organiser:
+        raise Forbidden("organisers only")
+    return user
+
+
+Organiser = Annotated[User, Depends(organiser)]
 
 
 def client_ip(request: Request) -> str:

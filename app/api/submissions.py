@@ -6,8 +6,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, File, Form, UploadFile
 
-from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep
-from app.schemas import ErrorBody, Quota, SubmissionAccepted, SubmissionPublic
+from app.api.deps import CurrentUser, Organiser, SessionDep, SettingsDep, StorageDep
+from app.schemas import (
+    ErrorBody,
+    Quota,
+    RescoreReport,
+    SubmissionAccepted,
+    SubmissionPublic,
+)
 from app.services import submissions, uploads
 
 router = APIRouter(tags=["submissions"])
@@ -39,7 +45,8 @@ def _public(session: SessionDep, sub: submissions.Submission) -> SubmissionPubli
         id=sub.id, status=score.state, error=score.error, result=score.result,
         benchmark=sub.benchmark.name, track=sub.track, method=sub.method.name, size=sub.size,
         sha256=sub.sha256, attempt=score.attempt, evaluator_version=score.evaluator_version,
-        protocol=score.protocol, created_at=sub.created_at.isoformat())
+        protocol=score.protocol, created_at=sub.created_at.isoformat(),
+        rescorable=sub.storage_key is not None)
 
 
 @router.get("/submissions", response_model=list[SubmissionPublic])
@@ -63,6 +70,26 @@ def cancel_submission(submission_id: int, user: CurrentUser,
     submissions.cancel(session, user, submission_id)
     session.commit()
     return _public(session, submissions.for_user(session, user, submission_id))
+
+
+@router.delete("/submissions/{submission_id}/file", response_model=SubmissionPublic,
+               responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+def delete_file(submission_id: int, user: CurrentUser, session: SessionDep,
+                storage: StorageDep) -> SubmissionPublic:
+    """Delete the stored upload; its scores stay (not rescorable afterwards)."""
+    sub = submissions.delete_file(session, storage, user, submission_id)
+    session.commit()
+    return _public(session, sub)
+
+
+@router.post("/admin/rescore/{benchmark}", response_model=RescoreReport,
+             responses={403: {"model": ErrorBody}}, tags=["organiser"])
+def rescore(benchmark: str, user: Organiser, session: SessionDep,
+            settings: SettingsDep) -> RescoreReport:
+    """Queue scores under the current evaluator for every rescorable submission (V2)."""
+    n = submissions.rescore_all(session, settings, benchmark)
+    session.commit()
+    return RescoreReport(benchmark=benchmark, queued=n)
 
 
 @router.get("/me/quota", response_model=Quota)

@@ -128,3 +128,32 @@ def cancel(session: Session, user: User, submission_id: int) -> Score:
         raise Conflict("only queued submissions can be cancelled")
     session.refresh(score)
     return score
+
+
+def delete_file(session: Session, storage: Storage, user: User, submission_id: int) -> Submission:
+    """Delete the stored upload; scores and board rows stay, marked not rescorable (U5)."""
+    sub = for_user(session, user, submission_id)
+    score = current_score(session, sub)
+    if score is not None and score.state in ACTIVE_STATES:
+        raise Conflict("the submission is still queued or running; cancel it first")
+    if sub.storage_key is not None:
+        storage.delete("uploads", sub.storage_key)
+        sub.storage_key = None
+    return sub
+
+
+def rescore_all(session: Session, settings: Settings, benchmark_name: str) -> int:
+    """V2: a new score under the current versions for every submission whose file exists
+    and that has none yet, baselines first, on the ``rescore`` queue (no quota)."""
+    bench = benchmarks.active(session, benchmark_name)
+    done = select(Score.submission_id).where(Score.evaluator_version == EVALUATOR_VERSION,
+                                             Score.protocol == PROTOCOL,
+                                             Score.benchmark_hash == bench.benchmark_hash)
+    subs = session.scalars(
+        select(Submission).join(Method, Method.id == Submission.method_id)
+        .where(Submission.benchmark_id == bench.id, Submission.storage_key.is_not(None),
+               Submission.id.not_in(done))
+        .order_by(Method.is_baseline.desc(), Submission.id)).all()
+    for sub in subs:
+        new_score(session, settings, sub, bench, queue=dispatch.QUEUE_RESCORE)
+    return len(subs)

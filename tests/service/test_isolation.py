@@ -27,6 +27,8 @@ ROUTES = {
     ("GET", "/api/v1/submissions"),
     ("GET", "/api/v1/submissions/{submission_id}"),
     ("POST", "/api/v1/submissions/{submission_id}/cancel"),
+    ("DELETE", "/api/v1/submissions/{submission_id}/file"),
+    ("POST", "/api/v1/admin/rescore/{benchmark}"),
     ("GET", "/api/v1/me/quota"),
     ("GET", "/api/v1/leaderboards/{benchmark}/{track}"),
 }

@@ -19,6 +19,7 @@ from app.models import Score, ShapeScore, State
 from app.services import dispatch, scores
 from app.storage import StorageError
 from evaluation.errors import InvalidInput, Problem
+from evaluation.version import EVALUATOR_VERSION
 from tests.service.conftest import Recorder, signup, upload
 from worker import tasks
 from worker.celery_app import ConfigError, celery_config, check_config, make_celery
@@ -254,3 +255,44 @@ def test_board_ranks_sorts_and_exports(client, make_submission) -> None:  # type
     assert tex[5] == (r"1 & oracle\_a & 100.00 & 100.00 & " f"{rows[0]['n_points']:.1f}"
                       r" & 100.00 & 100.00 \\")
     assert tex[-2:] == [r"\bottomrule", r"\end{tabular}"]
+
+
+def test_rescore_and_delete_file(client, recorder: Recorder, make_submission) -> None:  # type: ignore[no-untyped-def]
+    """V2 (organiser rescore, baselines first, no duplicates) and U5 (delete the file)."""
+    settings = client.app.state.settings
+    h = signup(client, "a@x.org")
+    org = signup(client, "o@x.org")
+    with client.app.state.session_factory() as s:
+        s.execute(sa.text("update \"user\" set role = 'organiser' where email = 'o@x.org'"))
+        s.commit()
+    sid = upload(client, h, make_submission()).json()["id"]
+    assert client.delete(f"/api/v1/submissions/{sid}/file", headers=h).status_code == 409
+    ctx = tasks.Context(settings)
+    ctx.sender = Recorder()
+    try:
+        with ctx.session() as s:
+            score_id = int(s.scalar(sa.select(Score.id)))
+        assert tasks.run_score(ctx, score_id, 1) == "scored"
+    finally:
+        ctx.close()
+    url = "/api/v1/admin/rescore/tiny"
+    assert client.post(url, headers=h).status_code == 403
+    assert client.post(url, headers=org).json() == {"benchmark": "tiny", "queued": 0}
+    with client.app.state.session_factory() as s:  # the scorer moved on: the old score stays
+        s.execute(sa.update(Score).values(evaluator_version="0.0.9"))
+        s.commit()
+    recorder.sent.clear()
+    assert client.post(url, headers=org).json()["queued"] == 1
+    assert client.post(url, headers=org).json()["queued"] == 0  # not twice
+    [send] = recorder.sent
+    assert send.queue == "rescore" and send.args[1] == 1
+    with client.app.state.session_factory() as s:
+        states = s.execute(sa.select(Score.evaluator_version, Score.state)
+                           .order_by(Score.id)).all()
+    assert [tuple(r) for r in states] == [("0.0.9", "scored"), (EVALUATOR_VERSION, "queued")]
+    client.post(f"/api/v1/submissions/{sid}/cancel", headers=h)
+    r = client.delete(f"/api/v1/submissions/{sid}/file", headers=h)
+    assert r.status_code == 200 and r.json()["rescorable"] is False
+    assert list(client.app.state.storage.list("uploads")) == []
+    other = signup(client, "b@x.org")
+    assert client.delete(f"/api/v1/submissions/{sid}/file", headers=other).status_code == 404
