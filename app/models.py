@@ -193,3 +193,21 @@ class ShapeScore(Base):
     n_features: Mapped[int | None] = mapped_column(Integer, default=None)
     repeatability: Mapped[float | None] = mapped_column(Float, default=None)
     kappa: Mapped[float | None] = mapped_column(Float, default=None)
+
+
+class UploadSession(Base):
+    """A resumable upload (U2): chunks go to a staging file until ``complete``."""
+
+    __tablename__ = "upload_session"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="CASCADE"), index=True)
+    benchmark: Mapped[str] = mapped_column(String(100))
+    method: Mapped[str | None] = mapped_column(String(100), default=None)
+    publish: Mapped[bool] = mapped_column(Boolean, default=False)
+    size: Mapped[int] = mapped_column(BigInteger)
+    sha256: Mapped[str] = mapped_column(String(64))
+    #: Bytes committed so far (contiguous from 0).
+    offset: Mapped[int] = mapped_column(BigInteger, default=0)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, index=True)

@@ -235,10 +235,13 @@ def run_baseline(ctx: Context, benchmark_id: int, name: str) -> str:
 
 
 def run_reap(ctx: Context) -> dict[str, int]:
+    from app.services import upload_sessions
+
     with ctx.session() as s:
         report = scores.reap(s, ctx.settings)
+        expired = upload_sessions.expire(s, ctx.settings)
         s.commit()
-    return vars(report)
+    return {**vars(report), "expired_uploads": expired}
 
 
 def register(app: Celery, settings: Settings) -> Context:

@@ -59,6 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     c.add_argument("--publish", action="store_true", help="show the method on the board")
     c.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait for the score")
     c.add_argument("--no-wait", action="store_true")
+    c.add_argument("--resumable-above", type=int, default=100 * 2**20, metavar="BYTES",
+                   help="use a resumable upload session above this size (default 100 MiB)")
     c.set_defaults(func=cmd_submit)
 
 
@@ -227,7 +229,8 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
 def submit(server: str, token: str, path: str | Path, benchmark: str | None = None,
            method: str | None = None, publish: bool = False, timeout: float = 3600.0,
-           wait: bool = True, poll_s: float = 1.0) -> dict[str, Any]:
+           wait: bool = True, poll_s: float = 1.0,
+           resumable_above: int = 100 * 2**20) -> dict[str, Any]:
     """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal."""
     import httpx
 
@@ -242,9 +245,12 @@ def submit(server: str, token: str, path: str | Path, benchmark: str | None = No
         data = {"benchmark": benchmark, "publish": str(publish).lower()}
         if method:
             data["method"] = method
-        with open(path, "rb") as f:
-            r = http.post(f"{base}/submissions", data=data,
-                          files={"file": (Path(path).name, f, "application/zip")})
+        if Path(path).stat().st_size > resumable_above:
+            r = _upload_resumable(http, base, Path(path), benchmark, method, publish)
+        else:
+            with open(path, "rb") as f:
+                r = http.post(f"{base}/submissions", data=data,
+                              files={"file": (Path(path).name, f, "application/zip")})
         if r.status_code != 202:
             return {"status": "rejected", "http_status": r.status_code, **r.json()}
         sid = r.json()["id"]
@@ -256,9 +262,52 @@ def submit(server: str, token: str, path: str | Path, benchmark: str | None = No
             time.sleep(poll_s)
 
 
+def _upload_resumable(http: Any, base: str, path: Path, benchmark: str, method: str | None,
+                      publish: bool, chunk: int = 8 * 2**20, retries: int = 5) -> Any:
+    """U2: start a session, PUT 8 MiB chunks (resuming from HEAD's offset), complete."""
+    import hashlib
+
+    import httpx
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while data := f.read(2**20):
+            h.update(data)
+    size = path.stat().st_size
+    r = http.post(f"{base}/uploads", json={"benchmark": benchmark, "size": size,
+                                           "sha256": h.hexdigest(), "method": method,
+                                           "publish": publish})
+    if r.status_code != 201:
+        return r
+    uid, offset, failures = r.json()["id"], 0, 0
+    with open(path, "rb") as f:
+        while offset < size:
+            f.seek(offset)
+            data = f.read(chunk)
+            end = offset + len(data) - 1
+            try:
+                r = http.put(f"{base}/uploads/{uid}", content=data,
+                             headers={"Content-Range": f"bytes {offset}-{end}/{size}"})
+                if r.status_code == 200:
+                    offset = r.json()["offset"]
+                    print(f"\ruploaded {offset * 100 // size:3d} %", end="", file=sys.stderr)
+                    continue
+                if r.status_code not in (400, 409):
+                    return r
+            except httpx.TransportError:
+                pass
+            failures += 1
+            if failures > retries:
+                raise SystemExit(f"featbench: upload of {path} failed {failures} times")
+            offset = int(http.head(f"{base}/uploads/{uid}").headers["Upload-Offset"])
+    print(file=sys.stderr)
+    return http.post(f"{base}/uploads/{uid}/complete")
+
+
 def cmd_submit(args: argparse.Namespace) -> int:
     body = submit(args.server, args.token, args.submission, args.benchmark, args.method,
-                  args.publish, args.timeout, wait=not args.no_wait)
+                  args.publish, args.timeout, wait=not args.no_wait,
+                  resumable_above=args.resumable_above)
     status = body.get("status")
     if status == "rejected":
         err = body.get("error", {})

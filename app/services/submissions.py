@@ -37,6 +37,16 @@ def quota(session: Session, settings: Settings, user: User, track: str) -> dict[
             "active": active, "max_active": settings.max_active, "resets_at": end.isoformat()}
 
 
+def check_active(session: Session, settings: Settings, user: User) -> None:
+    """Refuse a new upload session while MAX_ACTIVE submissions are queued or running."""
+    if user.role == Role.organiser:
+        return
+    q = quota(session, settings, user, "point-detection")
+    if q["active"] >= settings.max_active:  # type: ignore[operator]
+        raise QuotaExceeded(f"{q['active']} submissions are still queued or running "
+                            f"(limit {q['max_active']})", **q)
+
+
 def _charge(session: Session, settings: Settings, user: User, track: str) -> None:
     if user.role == Role.organiser:
         return

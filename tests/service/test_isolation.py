@@ -30,6 +30,10 @@ ROUTES = {
     ("DELETE", "/api/v1/submissions/{submission_id}/file"),
     ("POST", "/api/v1/admin/rescore/{benchmark}"),
     ("GET", "/api/v1/me/quota"),
+    ("POST", "/api/v1/uploads"),
+    ("PUT", "/api/v1/uploads/{upload_id}"),
+    ("HEAD", "/api/v1/uploads/{upload_id}"),
+    ("POST", "/api/v1/uploads/{upload_id}/complete"),
     ("GET", "/api/v1/leaderboards/{benchmark}/{track}"),
 }
 

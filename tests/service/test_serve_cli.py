@@ -80,6 +80,12 @@ def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submissi
         assert done.returncode == 0, done.stderr + (tmp_path / "serve.log").read_text()[-3000:]
         assert "scored" in done.stderr and "Average" in done.stdout
         assert latency < 90
+        # the same through a resumable upload session (U2), as used above 100 MiB
+        resumed = _cli(env, "submit", str(make_submission("resumed", seed=3)), "--server",
+                       f"http://127.0.0.1:{port}", "--token", token, "--timeout", "90",
+                       "--resumable-above", "0")
+        assert resumed.returncode == 0, resumed.stderr
+        assert "uploaded 100 %" in resumed.stderr and "scored" in resumed.stderr
         board = httpx.get(f"{base}/leaderboards/tiny/point-detection", params={"format": "csv"})
         lines = board.text.splitlines()
         assert lines[0].startswith("rank,method,is_baseline,headline,kappa")

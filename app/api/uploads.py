@@ -1,0 +1,82 @@
+"""Resumable upload sessions (U2): start, PUT chunks with Content-Range, HEAD, complete."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, Response
+from pydantic import BaseModel, Field
+
+from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep
+from app.schemas import ErrorBody, SubmissionAccepted
+from app.services import upload_sessions
+from app.services.errors import InvalidSubmission, TooLarge
+
+router = APIRouter(tags=["uploads"])
+
+
+class UploadCreate(BaseModel):
+    benchmark: str = Field(examples=["human"])
+    size: int = Field(gt=0, examples=[1_200_000_000])
+    sha256: str = Field(examples=["9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"])
+    method: str | None = None
+    publish: bool = False
+
+
+class UploadStatus(BaseModel):
+    id: str
+    size: int
+    offset: int = Field(description="bytes committed so far; send the next chunk from here")
+
+
+@router.post("/uploads", status_code=201, response_model=UploadStatus,
+             responses={404: {"model": ErrorBody}, 413: {"model": ErrorBody},
+                        429: {"model": ErrorBody}})
+def start_upload(body: UploadCreate, user: CurrentUser, session: SessionDep,
+                 settings: SettingsDep) -> UploadStatus:
+    row = upload_sessions.start(session, settings, user, body.benchmark, body.size,
+                                body.sha256.lower(), body.method, body.publish)
+    session.commit()
+    return UploadStatus(id=row.id, size=row.size, offset=row.offset)
+
+
+@router.put("/uploads/{upload_id}", response_model=UploadStatus,
+            responses={400: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+async def put_chunk(upload_id: str, request: Request, user: CurrentUser, session: SessionDep,
+                    settings: SettingsDep) -> UploadStatus:
+    """One chunk, ``Content-Range: bytes START-END/SIZE``; START may not pass the offset."""
+    row = upload_sessions.get(session, user, upload_id)
+    start, end = upload_sessions.parse_range(request.headers.get("content-range"), row.size)
+    writer = upload_sessions.ChunkWriter(settings, row, start, end)
+    try:
+        async for data in request.stream():
+            writer.feed(data)
+    finally:
+        offset = writer.finish()  # raises if the chunk is incomplete
+    session.commit()
+    return UploadStatus(id=row.id, size=row.size, offset=offset)
+
+
+@router.head("/uploads/{upload_id}", responses={404: {"model": ErrorBody}})
+def upload_offset(upload_id: str, user: CurrentUser, session: SessionDep) -> Response:
+    row = upload_sessions.get(session, user, upload_id)
+    return Response(headers={"Upload-Offset": str(row.offset), "Upload-Length": str(row.size)})
+
+
+@router.post("/uploads/{upload_id}/complete", status_code=202, response_model=SubmissionAccepted,
+             responses={409: {"model": ErrorBody}, 413: {"model": ErrorBody},
+                        422: {"model": ErrorBody}, 429: {"model": ErrorBody}})
+def complete_upload(upload_id: str, user: CurrentUser, session: SessionDep,
+                    settings: SettingsDep, storage: StorageDep) -> SubmissionAccepted:
+    """Verify the sha256, then answer exactly like ``POST /submissions``."""
+    row = upload_sessions.get(session, user, upload_id)
+    try:
+        sub, score = upload_sessions.complete(session, storage, settings, user, row)
+        session.commit()
+    except (InvalidSubmission, TooLarge) as exc:
+        session.rollback()
+        if "sha256" not in exc.details:  # the content itself is refused: nothing is kept
+            session.delete(upload_sessions.get(session, user, upload_id))
+            session.commit()
+            upload_sessions.discard(settings, upload_id)
+        raise
+    upload_sessions.discard(settings, upload_id)
+    return SubmissionAccepted(id=sub.id, status=score.state)
