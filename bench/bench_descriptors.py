@@ -128,7 +128,8 @@ def bench_points(bench, args) -> None:
         times, cpu = [], []
         for _ in range(args.repeat):
             t, c = time.perf_counter(), time.process_time()
-            per_shape, _ = _score_point_descriptors(bench, bundle, None, {null_id: solver})
+            per_shape, _ = _score_point_descriptors(bench, bundle, None, {null_id: solver},
+                                                      n_jobs=args.jobs)
             times.append(time.perf_counter() - t)
             cpu.append(time.process_time() - c)
     finally:
@@ -163,7 +164,7 @@ def bench_dense(bench, args) -> None:
         reads.append(time.perf_counter() - t)
         assert not bundle.errors, bundle.errors[:3]
         t, c = time.perf_counter(), time.process_time()
-        per_shape, _ = _score_dense(bench, bundle, None, None)
+        per_shape, _ = _score_dense(bench, bundle, None, None, n_jobs=args.jobs)
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
     med_r, med_s = statistics.median(reads), statistics.median(times)

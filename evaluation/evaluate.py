@@ -38,6 +38,7 @@ from evaluation.metrics.repeatability import (
     point_repeatability,
     prepare_null_points,
 )
+from evaluation.parallel import map_shapes
 from evaluation.protocol import PROTOCOL, overlap_grid, parse_protocol_id, rho_grid
 from evaluation.statistics import bootstrap_detection_table
 from evaluation.tables import build_table
@@ -329,7 +330,8 @@ def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),
                       "n_invalid": bundle.n_invalid_rows.get(null_id, 0),
                       "ball_entries": null.balls.nnz})
-        for entry in man.transformed_of(null_id):
+
+        def record(entry: ShapeEntry, null: Any = null, g: np.ndarray = g) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             fy = bundle.points[entry.id]
             targets = corr.y_to_x[fy]
@@ -342,10 +344,12 @@ def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
                                          benchmark=man.name, shape_id=entry.id)
             if len(fy) and not len(keep):
                 rec["flags"].insert(0, NO_CORR)
-            per_shape.append({**_shape_info(entry), **base, **rec})
-            done += 1
-            if progress:
-                progress("shape", shape_id=entry.id, done=done, total=total)
+            return {**_shape_info(entry), **base, **rec}
+
+        null.balls.at_vertices(np.zeros(0, np.int64))  # build the by-vertex index once
+        per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,
+                                  done, total)
+        done = len(per_shape)
     return per_shape, nulls
 
 
@@ -423,12 +427,26 @@ def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | N
         g = bundle.descriptors[null_id]
         nulls.append({"shape": null_id, "n_vertices": int(len(g)),
                       "n_invalid": bundle.n_invalid_rows.get(null_id, 0)})
-        for entry in man.transformed_of(null_id):
+
+        def record(entry: ShapeEntry, g: np.ndarray = g) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = dense_distance(bundle.descriptors[entry.id], g, corr,
                                  benchmark=man.name, shape_id=entry.id)
-            per_shape.append({**_shape_info(entry), **rec})
-            done += 1
-            if progress:
-                progress("shape", shape_id=entry.id, done=done, total=total)
+            return {**_shape_info(entry), **rec}
+
+        per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,
+                                  done, total)
+        done = len(per_shape)
     return per_shape, nulls
+
+
+def _map_entries(record: Callable[[ShapeEntry], dict[str, Any]], entries: list[ShapeEntry],
+                 n_jobs: int, progress: Progress | None, done: int, total: int
+                 ) -> list[dict[str, Any]]:
+    """Per-shape records, in manifest order, over ``n_jobs`` forked processes."""
+
+    def on_done(k: int, entry: ShapeEntry) -> None:
+        if progress:
+            progress("shape", shape_id=entry.id, done=done + k, total=total)
+
+    return map_shapes(record, entries, n_jobs, on_done)

@@ -165,3 +165,25 @@ def test_empty_and_invalid_rows_score_without_crashing(bench: Path, tmp_path: Pa
     assert by["tiny.noise.2"]["n_invalid"] == 5 and by["tiny.noise.2"]["roc_auc"] is not None
     assert res["summary"]["n_invalid_rows"] == 5
     assert any(w["code"] == "INVALID_ROWS" for w in res["warnings"])
+
+
+@pytest.mark.parametrize("track", ["point-description", "dense-description"])
+def test_forked_scoring_is_identical(bench: Path, tmp_path: Path, track: str) -> None:
+    from evaluation.evaluate import evaluate
+    from evaluation.io.formats import read_bundle
+
+    b = BenchmarkDir(bench)
+    r = np.random.default_rng(8)
+    if track == "dense-description":
+        kw = {"descriptors": {s.id: r.normal(size=(s.n_vertices, 5)) for s in b.manifest.shapes}}
+    else:
+        pts = {s.id: r.choice(s.n_vertices, 60, replace=False) for s in b.manifest.shapes}
+        kw = {"points": pts,
+              "descriptors": {s.id: r.normal(size=(60, 5)) for s in b.manifest.shapes}}
+    sub = write_bundle(tmp_path / "s.zip", track, "m", **kw)
+    bundle = read_bundle(sub, b.manifest)
+    one = evaluate(b, bundle, n_jobs=1)
+    two = evaluate(b, bundle, n_jobs=2)
+    assert json.dumps(one, sort_keys=True) == json.dumps(two, sort_keys=True)
+    assert [x["shape"] for x in one["per_shape"]] == ["tiny.noise.1", "tiny.noise.2",
+                                                      "tiny.holes.1"]
