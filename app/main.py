@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from app.api import accounts, benchmarks, leaderboards, submissions, uploads
+from app.api import accounts, benchmarks, leaderboards, methods, submissions, uploads
 from app.api.deps import api_rate
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
@@ -65,7 +65,7 @@ def create_app(settings: Settings | None = None,
 
     app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, uploads.router,
-              leaderboards.router):
+              methods.router, leaderboards.router):
         app.include_router(r, prefix=API, dependencies=[Depends(api_rate)])
 
     @app.exception_handler(ServiceError)

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Request, Response
 
-from app.api.deps import SessionDep, SettingsDep, login_rate
+from app.api.deps import CurrentUser, SessionDep, SettingsDep, login_rate
 from app.schemas import TokenCreate, TokenPublic, UserCreate, UserPublic
 from app.services import users
 
@@ -26,3 +26,11 @@ def create_token(body: TokenCreate, request: Request, session: SessionDep,
     token = users.issue_token(session, user)
     session.commit()
     return TokenPublic(token=token)
+
+
+@router.delete("/tokens/current", status_code=204, response_class=Response)
+def revoke_current_token(request: Request, user: CurrentUser, session: SessionDep) -> Response:
+    """Revoke the token this request carries (A3)."""
+    users.revoke_token(session, request.headers["authorization"].partition(" ")[2].strip())
+    session.commit()
+    return Response(status_code=204)

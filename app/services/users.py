@@ -61,3 +61,9 @@ def user_for_token(session: Session, token: str) -> User:
         raise Unauthorized("this API token has expired")
     row.last_used_at = now
     return row.user
+
+
+def revoke_token(session: Session, token: str) -> None:
+    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == token_digest(token)))
+    if row is not None and row.revoked_at is None:
+        row.revoked_at = utcnow()

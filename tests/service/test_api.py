@@ -290,3 +290,27 @@ def test_redis_counter_is_shared() -> None:
         r = redis.Redis(host="127.0.0.1")
         for key in r.scan_iter(f"{prefix}*"):
             r.delete(key)
+
+
+def test_token_revocation(client: TestClient) -> None:
+    h = signup(client, "a@x.org")
+    assert client.get("/api/v1/submissions", headers=h).status_code == 200
+    assert client.delete("/api/v1/tokens/current", headers=h).status_code == 204
+    r = client.get("/api/v1/submissions", headers=h)
+    assert r.status_code == 401 and "revoked" in r.json()["error"]["message"]
+
+
+def test_methods_private_until_published(client: TestClient, make_submission) -> None:
+    a, b = signup(client, "a@x.org"), signup(client, "b@x.org")
+    assert upload(client, a, make_submission()).status_code == 202
+    [m] = client.get("/api/v1/methods", headers=a).json()
+    assert (m["name"], m["track"], m["is_public"]) == ("oracle", "point-detection", False)
+    url = f"/api/v1/methods/{m['id']}"
+    assert client.get(url, headers=b).status_code == 404
+    assert client.patch(url, headers=b, json={"is_public": True}).status_code == 404
+    r = client.patch(url, headers=a, json={"paper_url": "javascript:alert(1)"})
+    assert r.status_code == 400 and r.json()["error"]["details"] == {"field": "paper_url"}
+    r = client.patch(url, headers=a, json={"is_public": True, "description": "perfect",
+                                           "paper_url": "https://arxiv.org/abs/1102.4258"})
+    assert r.status_code == 200 and r.json()["is_public"] is True
+    assert client.get(url, headers=b).json()["description"] == "perfect"

@@ -20,6 +20,10 @@ ROUTES = {
     ("GET", "/api/v1/health"),
     ("POST", "/api/v1/users"),
     ("POST", "/api/v1/tokens"),
+    ("DELETE", "/api/v1/tokens/current"),
+    ("GET", "/api/v1/methods"),
+    ("GET", "/api/v1/methods/{method_id}"),
+    ("PATCH", "/api/v1/methods/{method_id}"),
     ("GET", "/api/v1/benchmarks"),
     ("GET", "/api/v1/benchmarks/{name}"),
     ("GET", "/api/v1/benchmarks/{name}/download"),
@@ -97,7 +101,9 @@ def test_no_route_serves_ground_truth(client: TestClient, tiny_bench: Path,
     assert len(secrets) > 4
     bodies: list[bytes] = []
     for headers in ({}, participant, organiser):
-        for method, route in sorted(_routes(client)):
+        # revoking the caller's token goes last, so every other route sees a valid one
+        for method, route in sorted(_routes(client),
+                                    key=lambda r: (r == ("DELETE", "/api/v1/tokens/current"), r)):
             bodies += _bodies(client, method, route, headers)
         for p in EXTRA_PATHS:
             bodies.append(client.get(p, headers=headers).content)
