@@ -124,7 +124,7 @@ class _Source:
         else:
             try:
                 self._zip = zipfile.ZipFile(path)
-            except (zipfile.BadZipFile, OSError) as exc:
+            except Exception as exc:  # a hostile archive can make zipfile raise anything
                 self._bad("BAD_ARCHIVE", path.name, f"not a readable zip file: {exc}")
                 return
             self._check_zip()
@@ -136,42 +136,52 @@ class _Source:
         assert self._zip is not None
         seen: set[str] = set()
         for info in self._zip.infolist():
-            name = info.filename
-            mode = (info.external_attr >> 16) & 0xFFFF
-            if (name.startswith(("/", "\\")) or ".." in name.split("/") or "\\" in name
-                    or "/" in name.rstrip("/") or re.match(r"^[A-Za-z]:", name)):
-                self._bad("UNSAFE_MEMBER", name, "only bare file names are accepted (no "
-                          "folders, absolute paths or '..'); zip the files, not their folder")
-                continue
-            if info.is_dir():
-                self._bad("UNSAFE_MEMBER", name, "directories are not accepted")
-                continue
-            if stat.S_ISLNK(mode):
-                self._bad("UNSAFE_MEMBER", name, "symbolic links are not accepted")
-                continue
-            if info.flag_bits & 0x1:
-                self._bad("UNSAFE_MEMBER", name, "encrypted members are not accepted")
-                continue
-            if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
-                self._bad("UNSAFE_MEMBER", name, "only stored or deflated members are accepted")
-                continue
-            if name.lower() in seen:
-                self._bad("DUPLICATE_MEMBER", name, "appears twice (names are case-folded)")
-                continue
-            if name.lower().endswith((".zip", ".tar", ".gz", ".tgz", ".7z", ".rar", ".bz2")):
-                self._bad("NESTED_ARCHIVE", name, "nested archives are not accepted")
-                continue
-            if info.file_size > self.limits.max_entry_bytes:
-                self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
-                          f"limit {self.limits.max_entry_bytes}")
-                continue
-            if info.compress_size and info.file_size / info.compress_size > self.limits.max_ratio \
-                    and info.file_size > 2**20:
-                self._bad("COMPRESSION_RATIO", name, "compression ratio above "
-                          f"{self.limits.max_ratio:g}:1 (zip bomb protection)")
-                continue
-            seen.add(name.lower())
-            self.names.append(name)
+            try:
+                self._check_member(info, seen)
+            except Exception as exc:  # corrupt header fields (found by the property test)
+                self._bad("BAD_ARCHIVE", info.filename or "?", f"corrupt zip entry: {exc!r}")
+
+    def _check_member(self, info: zipfile.ZipInfo, seen: set[str]) -> None:
+        """Check one member before anything is read; accepted names go to ``names``."""
+        name = info.filename
+        if not name:
+            self._bad("UNSAFE_MEMBER", "?", "a member has an empty name")
+            return
+        mode = (info.external_attr >> 16) & 0xFFFF
+        if (name.startswith(("/", "\\")) or ".." in name.split("/") or "\\" in name
+                or "/" in name.rstrip("/") or re.match(r"^[A-Za-z]:", name)):
+            self._bad("UNSAFE_MEMBER", name, "only bare file names are accepted (no "
+                      "folders, absolute paths or '..'); zip the files, not their folder")
+            return
+        if info.is_dir():
+            self._bad("UNSAFE_MEMBER", name, "directories are not accepted")
+            return
+        if stat.S_ISLNK(mode):
+            self._bad("UNSAFE_MEMBER", name, "symbolic links are not accepted")
+            return
+        if info.flag_bits & 0x1:
+            self._bad("UNSAFE_MEMBER", name, "encrypted members are not accepted")
+            return
+        if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+            self._bad("UNSAFE_MEMBER", name, "only stored or deflated members are accepted")
+            return
+        if name.lower() in seen:
+            self._bad("DUPLICATE_MEMBER", name, "appears twice (names are case-folded)")
+            return
+        if name.lower().endswith((".zip", ".tar", ".gz", ".tgz", ".7z", ".rar", ".bz2")):
+            self._bad("NESTED_ARCHIVE", name, "nested archives are not accepted")
+            return
+        if info.file_size > self.limits.max_entry_bytes:
+            self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
+                      f"limit {self.limits.max_entry_bytes}")
+            return
+        if info.compress_size and info.file_size / info.compress_size > self.limits.max_ratio \
+                and info.file_size > 2**20:
+            self._bad("COMPRESSION_RATIO", name, "compression ratio above "
+                      f"{self.limits.max_ratio:g}:1 (zip bomb protection)")
+            return
+        seen.add(name.lower())
+        self.names.append(name)
 
     def read(self, name: str, limit: int | None = None) -> bytes | None:
         """Read a member with a counted size limit; ``None`` (and a problem) on failure."""
@@ -183,8 +193,8 @@ class _Source:
                 fh = open(self.path / name, "rb")  # noqa: SIM115
             with fh:
                 data = fh.read(limit + 1)
-        except (OSError, zipfile.BadZipFile, RuntimeError, EOFError) as exc:
-            self._bad("UNREADABLE_MEMBER", name, f"cannot be read: {exc}")
+        except Exception as exc:  # zlib.error, bad headers, ... : never an unhandled crash
+            self._bad("UNREADABLE_MEMBER", name, f"cannot be read: {exc!r}")
             return None
         if len(data) > limit:
             self._bad("MEMBER_TOO_LARGE", name, f"larger than the limit of {limit} bytes")

@@ -7,7 +7,7 @@ import json
 import zipfile
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from evaluation.io.benchmark import Manifest
@@ -70,6 +70,10 @@ def apply(members: dict[str, bytes], ops: list[tuple[str, int, bytes]]) -> dict[
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                    HealthCheck.function_scoped_fixture])
+# found by this test: a damaged central directory gave a member an empty name, and
+# zipfile's own ZipInfo.is_dir() raised IndexError on it
+@example(track="region-detection", ops=[("truncate", 0, b""), ("rename_member", 2, b"../x.pts")],
+         as_bytes_damage=3)
 @given(track=st.sampled_from(["point-detection", "region-detection"]),
        ops=st.lists(corruption, min_size=1, max_size=4), as_bytes_damage=st.integers(0, 3))
 def test_random_corruptions_never_raise(tmp_path_factory, track, ops, as_bytes_damage) -> None:
