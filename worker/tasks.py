@@ -255,9 +255,14 @@ def register(app: Celery, settings: Settings) -> Context:
 
     ctx.sender = sender
 
-    @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True, shared=False)
-    def score(score_id: int, attempt: int) -> str:
-        return run_score(ctx, int(score_id), int(attempt))
+    @app.task(name=dispatch.TASK_SCORE, acks_late=True, reject_on_worker_lost=True,
+              shared=False, bind=True, max_retries=10)
+    def score(self: Any, score_id: int, attempt: int) -> str:
+        try:
+            return run_score(ctx, int(score_id), int(attempt))
+        except INFRASTRUCTURE as exc:  # the database was unreachable even for the claim
+            raise self.retry(exc=exc, countdown=settings.retry_backoff_s,
+                             expires=settings.task_expires_s) from exc
 
     @app.task(name=dispatch.TASK_RUN_BASELINE, shared=False, acks_late=True)
     def baseline(benchmark_id: int, name: str) -> str:
