@@ -298,6 +298,14 @@ def test_token_revocation(client: TestClient) -> None:
     assert client.delete("/api/v1/tokens/current", headers=h).status_code == 204
     r = client.get("/api/v1/submissions", headers=h)
     assert r.status_code == 401 and "revoked" in r.json()["error"]["message"]
+    token = client.post("/api/v1/tokens", json={"email": "a@x.org", "password": PASSWORD}
+                        ).json()["token"]
+    with client.app.state.session_factory() as s:  # type: ignore[attr-defined]
+        s.execute(sa.text("update api_token set expires_at = :t where revoked_at is null"),
+                  {"t": "2001-01-01 00:00:00+00:00"})
+        s.commit()
+    r = client.get("/api/v1/submissions", headers={"Authorization": f"Bearer {token}"})
+    assert r.status_code == 401 and r.json()["error"]["message"] == "this API token has expired"
 
 
 def test_methods_private_until_published(client: TestClient, make_submission) -> None:
