@@ -93,7 +93,7 @@ _MESHDOG_GAUSS = ("meshdog.MeshDoG", _cfg("meshdog-gauss", function="gauss", n=4
 _MSER_VW = ("shape_mser.ShapeMSER", _cfg("shape-mser-vw-hks", weights="vw-hks", t_units=512.0,
                                         k=K_EIG, delta=0.05, min_area=0.01, max_area=0.5,
                                         max_q=0.5, max_iou=0.9))
-_SIHKS = ("hks.SIHKS", _cfg("si-hks", k=K_EIG, n_freq=6))
+_SIHKS = ("hks.SIHKS", _cfg("si-hks", k=K_EIG, n_freq=6, tau_min=4.0, tau_max=12.0))
 
 
 def _point(name: str, summary: str, cite: str, det: tuple[str, MethodConfig],
