@@ -131,7 +131,7 @@ def run_baseline(entry: Entry, benchmark: str | os.PathLike[str], out: str | os.
             if progress:
                 progress(r.shape_id)
     provenance = {
-        "name": entry.name, "version": f"{EVALUATOR_VERSION}+{entry.name}",
+        "name": entry.name, "version": baseline_version(entry),
         "tier": entry.tier, "label": entry.label, "citation": entry.citation,
         "configs": entry.configs, "seed": int(seed),
         "counters": {s: results[s].stats for s in ids if results[s].stats},
@@ -140,6 +140,19 @@ def run_baseline(entry: Entry, benchmark: str | os.PathLike[str], out: str | os.
     return RunReport(Path(out), {s: results[s].seconds for s in ids},
                      {s: results[s].stats for s in ids},
                      {s: _count(results[s]) for s in ids})
+
+
+def baseline_version(entry: Entry) -> str:
+    """featbench version + the first 12 hex digits of the hash of the entry's configs (§3)."""
+    import hashlib
+    import importlib.metadata
+
+    try:
+        fb = importlib.metadata.version("featbench")
+    except importlib.metadata.PackageNotFoundError:
+        fb = EVALUATOR_VERSION
+    blob = "|".join(c["config_hash"] for _, c in sorted(entry.configs.items()))
+    return f"{fb}+{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
 
 
 def _count(r: ShapeResult) -> int:

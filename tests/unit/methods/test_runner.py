@@ -105,3 +105,13 @@ def test_cli_list_run_and_unknown(bench: Path, tmp_path: Path, capsys: pytest.Ca
     assert man["baseline"]["configs"]["detector"]["config_hash"] == \
         registry.get("meshdog-gauss").detector[1].config_hash
     assert main(["validate", "--benchmark", str(bench), str(out)]) == 0
+
+
+def test_baseline_version_follows_the_configs() -> None:
+    from evaluation.methods.runner import baseline_version
+
+    e = registry.get("spin-image")
+    v = baseline_version(e)
+    assert v == baseline_version(registry.get("spin-image"))
+    assert v != baseline_version(e.with_params(n_bins=8))  # descriptor parameter
+    assert v != baseline_version(e.with_params(n=300))  # detector (meshdog-mean) parameter
