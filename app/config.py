@@ -66,6 +66,8 @@ class Settings(BaseSettings):
     # Embedded mode (featbench serve).
     embedded_worker: bool = True
     build_default_benchmark: bool = True
+    #: At each start, queue the baselines not yet scored under this evaluator version (B6).
+    seed_baselines: bool = True
 
     @model_validator(mode="after")
     def _defaults(self) -> Settings:

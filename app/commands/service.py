@@ -87,6 +87,18 @@ def register_dir(settings: Any, directory: str | Path, name: str | None = None) 
         engine.dispose()
 
 
+def _active_ids(settings: Any) -> list[int]:
+    from app.db import make_engine, make_session_factory
+    from app.services import benchmarks
+
+    engine = make_engine(settings)
+    try:
+        with make_session_factory(engine)() as session:
+            return [b.id for b in benchmarks.list_active(session)]
+    finally:
+        engine.dispose()
+
+
 def _has_benchmark(settings: Any) -> bool:
     from app.db import make_engine, make_session_factory
     from app.services import benchmarks
@@ -186,12 +198,14 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"first start: building the default benchmark in {out} (a few minutes)",
               file=sys.stderr)
         build(out, progress=True)
-        row = register_dir(settings, out)
+        register_dir(settings, out)
+    if settings.seed_baselines:  # first start, and again after an evaluator upgrade (B6)
         from app.services import dispatch
 
         dispatch.prepare_broker(settings)
-        n = queue_baselines(settings, row.id)
-        print(f"queued {n} baseline run(s) for the embedded worker", file=sys.stderr)
+        n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
+        if n:
+            print(f"queued {n} baseline run(s) for the worker", file=sys.stderr)
     proc = None
     if settings.embedded_worker and not args.no_worker:
         proc = local.start(settings)

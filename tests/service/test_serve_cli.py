@@ -36,7 +36,8 @@ def _cli(env: dict[str, str], *args: str, timeout: float = 120) -> subprocess.Co
 
 def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submission) -> None:
     env = {**os.environ, "FEATBENCH_HOME": str(tmp_path / "home"),
-           "FEATBENCH_BUILD_DEFAULT_BENCHMARK": "0", "FEATBENCH_RETRY_BACKOFF_S": "0.2"}
+           "FEATBENCH_BUILD_DEFAULT_BENCHMARK": "0", "FEATBENCH_RETRY_BACKOFF_S": "0.2",
+           "FEATBENCH_SEED_BASELINES": "0"}
     for k in ("FEATBENCH_DATABASE_URL", "FEATBENCH_BROKER_URL", "FEATBENCH_STORAGE_URL"):
         env.pop(k, None)
     added = _cli(env, "benchmark", "add", str(tiny_bench))
