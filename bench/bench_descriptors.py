@@ -34,8 +34,16 @@ sys.path.insert(0, str(ROOT / "bench"))
 from bench_point_detection import OUT, ensure_benchmark  # noqa: E402
 
 
-def rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+def rss_mb() -> str:
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return f"{own:.0f} MB (largest forked worker {kids:.0f} MB)"
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the forked scorers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def point_bundle(bench, n_feat: int, dim: int, path: Path) -> Path:
@@ -127,11 +135,11 @@ def bench_points(bench, args) -> None:
     try:
         times, cpu = [], []
         for _ in range(args.repeat):
-            t, c = time.perf_counter(), time.process_time()
+            t, c = time.perf_counter(), cpu_s()
             per_shape, _ = _score_point_descriptors(bench, bundle, None, {null_id: solver},
                                                       n_jobs=args.jobs)
             times.append(time.perf_counter() - t)
-            cpu.append(time.process_time() - c)
+            cpu.append(cpu_s() - c)
     finally:
         ev.prepare_null_points = orig
     med = statistics.median(times)
@@ -144,7 +152,7 @@ def bench_points(bench, args) -> None:
           f"mean AUC {auc:.3f}, mean "
           f"distance {md:.3f}")
     print(f"[points] total = read + null side + scoring = {t_read + t_balls + med:.1f} s; "
-          f"peak RSS so far {rss_mb():.0f} MB", flush=True)
+          f"peak RSS so far {rss_mb()}", flush=True)
 
 
 def bench_dense(bench, args) -> None:
@@ -163,10 +171,10 @@ def bench_dense(bench, args) -> None:
         bundle = read_bundle(sub, man)
         reads.append(time.perf_counter() - t)
         assert not bundle.errors, bundle.errors[:3]
-        t, c = time.perf_counter(), time.process_time()
+        t, c = time.perf_counter(), cpu_s()
         per_shape, _ = _score_dense(bench, bundle, None, None, n_jobs=args.jobs)
         times.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
+        cpu.append(cpu_s() - c)
     med_r, med_s = statistics.median(reads), statistics.median(times)
     se = np.mean([r["mu_se"] / r["mu"] for r in per_shape])
     print(f"[dense] {len(per_shape)} shapes x {args.dense_dim} dims, sampled mu: read "
@@ -174,17 +182,17 @@ def bench_dense(bench, args) -> None:
           f"({', '.join(f'{x:.1f}' for x in times)}; CPU {statistics.median(cpu):.1f} s); "
           f"total {med_r + med_s:.1f} s; mean relative SE(mu) {se:.2e}; "
           f"mean D {np.mean([r['mean_distance'] for r in per_shape]):.3f}")
-    print(f"[dense] peak RSS so far {rss_mb():.0f} MB", flush=True)
+    print(f"[dense] peak RSS so far {rss_mb()}", flush=True)
     if args.skip_exact:
         return
     entry = next(s for s in man.shapes if s.cls == "noise")
     corr = bench.load_ground_truth(entry.id)
     g = bundle.descriptors[man.null_ids[0]]
     f = bundle.descriptors[entry.id]
-    t, c = time.perf_counter(), time.process_time()
+    t, c = time.perf_counter(), cpu_s()
     ex = dense_distance(f, g, corr, exact_limit=10**18)
     t_ex = time.perf_counter() - t
-    c_ex = time.process_time() - c
+    c_ex = cpu_s() - c
     sm = next(r for r in per_shape if r["shape"] == entry.id)
     n_tr = len(per_shape)
     print(f"[dense] exact mu on {entry.id} ({corr.n_y:,} x {corr.n_x:,} pairs): {t_ex:.1f} s (CPU {c_ex:.1f} s) "
@@ -214,7 +222,7 @@ def main() -> int:
         bench_points(bench, args)
     if args.only in (None, "dense"):
         bench_dense(bench, args)
-    print(f"peak RSS: {rss_mb():.0f} MB")
+    print(f"peak RSS: {rss_mb()}")
     return 0
 
 
