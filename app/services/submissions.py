@@ -24,12 +24,14 @@ def day_window(now: datetime) -> tuple[datetime, datetime]:
 
 
 def quota(session: Session, settings: Settings, user: User, track: str) -> dict[str, object]:
-    """Used / limit for the UTC day and active work; failed scores are not counted (A5)."""
+    """Used / limit for the UTC day and active work; failed and cancelled-while-queued
+    scores are refunded (A5)."""
     start, end = day_window(_now())
     used = session.scalar(
         select(func.count(func.distinct(Submission.id))).join(Score)
         .where(Submission.user_id == user.id, Submission.track == track,
-               Submission.created_at >= start, Score.state != State.failed)) or 0
+               Submission.created_at >= start,
+               Score.state.not_in((State.failed, State.cancelled)))) or 0
     active = session.scalar(
         select(func.count(func.distinct(Submission.id))).join(Score)
         .where(Submission.user_id == user.id, Score.state.in_(ACTIVE_STATES))) or 0

@@ -132,8 +132,11 @@ def test_other_users_get_404(client: TestClient, make_submission) -> None:
     [mine] = client.get("/api/v1/submissions", headers=owner).json()
     assert (mine["id"], mine["status"], mine["result"]) == (sid, "queued", None)
     assert client.post(f"/api/v1/submissions/{sid}/cancel", headers=other).status_code == 404
+    assert client.get("/api/v1/me/quota", headers=owner).json()["used"] == 1
     r = client.post(f"/api/v1/submissions/{sid}/cancel", headers=owner)
     assert r.json()["status"] == "cancelled"
+    q = client.get("/api/v1/me/quota", headers=owner).json()
+    assert (q["used"], q["active"]) == (0, 0)  # refunded
     assert client.post(f"/api/v1/submissions/{sid}/cancel", headers=owner).status_code == 409
 
 
