@@ -461,9 +461,12 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
             continue
         if len(arr):  # an empty .txt has no width
             widths[entry.id] = (fname, int(arr.shape[1]))
+        n_bad = D.check_rows(arr, fname, entry.id, problems)  # located by file row
         if keep is not None:
             arr = arr[keep]
-        bundle.n_invalid_rows[entry.id] = D.check_rows(arr, fname, entry.id, problems)
+            if n_bad:
+                n_bad = int(np.count_nonzero(~np.isfinite(arr).all(axis=1)))
+        bundle.n_invalid_rows[entry.id] = n_bad
         bundle.descriptors[entry.id] = arr
     D.check_widths(widths, problems)
 

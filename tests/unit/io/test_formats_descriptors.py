@@ -164,3 +164,15 @@ def test_empty_detections_have_empty_descriptor_files(tmp_path: Path) -> None:
     b = read_bundle(p, MAN)
     assert b.errors == []
     assert b.descriptors["m.noise.1"].shape[0] == 0
+
+
+def test_invalid_rows_are_located_by_file_row(tmp_path: Path) -> None:
+    d = np.zeros((4, 2))
+    d[2] = np.nan  # the third row of the file, a duplicate's row (dropped)
+    d[3, 1] = np.inf
+    p = write_bundle(tmp_path / "s.zip", "point-description", "m",
+                     points={"m.null.0": [1, 2, 1, 3], "m.noise.1": [0]},
+                     descriptors={"m.null.0": d, "m.noise.1": np.zeros((1, 2))})
+    b = read_bundle(p, MAN)
+    assert codes(b)[-1] == ("INVALID_ROWS", "warning", "m.null.0", "m.null.0.desc.npy", 3, None)
+    assert b.n_invalid_rows["m.null.0"] == 1  # after dropping the duplicate's row
