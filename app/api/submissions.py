@@ -14,7 +14,7 @@ from app.schemas import (
     SubmissionAccepted,
     SubmissionPublic,
 )
-from app.services import submissions, uploads
+from app.services import scores, submissions, uploads
 
 router = APIRouter(tags=["submissions"])
 
@@ -90,6 +90,17 @@ def rescore(benchmark: str, user: Organiser, session: SessionDep,
     n = submissions.rescore_all(session, settings, benchmark)
     session.commit()
     return RescoreReport(benchmark=benchmark, queued=n)
+
+
+@router.post("/admin/scores/{score_id}/requeue", response_model=SubmissionPublic,
+             responses={403: {"model": ErrorBody}, 409: {"model": ErrorBody}},
+             tags=["organiser"])
+def requeue_score(score_id: int, user: Organiser, session: SessionDep,
+                  settings: SettingsDep) -> SubmissionPublic:
+    """Requeue a failed or cancelled score as a new attempt."""
+    row = scores.retry(session, settings, score_id)
+    session.commit()
+    return _public(session, submissions.for_user(session, user, row.submission_id))
 
 
 @router.get("/me/quota", response_model=Quota)

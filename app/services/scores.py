@@ -94,6 +94,25 @@ def requeue(session: Session, settings: Settings, score_id: int, attempt: int,
     return "requeued"
 
 
+def retry(session: Session, settings: Settings, score_id: int) -> Score:
+    """Organiser requeue of a failed or cancelled score as a new attempt (A4)."""
+    from app.services.errors import Conflict, NotFound
+
+    row = session.get(Score, score_id)
+    if row is None:
+        raise NotFound(f"no score {score_id}")
+    attempt = row.attempt  # (the ORM update below refreshes ``row`` in place)
+    res = session.execute(update(Score).where(Score.id == score_id, Score.attempt == attempt,
+                                              Score.state.in_((State.failed, State.cancelled)))
+                          .values(state=State.queued, attempt=attempt + 1,
+                                  enqueued_at=utcnow(), error=None, finished_at=None))
+    if res.rowcount != 1:  # type: ignore[attr-defined]
+        raise Conflict("only failed or cancelled scores can be requeued")
+    dispatch.enqueue(session, dispatch.score_send(settings, score_id, attempt + 1))
+    session.refresh(row)
+    return row
+
+
 def cancel(session: Session, score_id: int) -> bool:
     res = session.execute(update(Score).where(Score.id == score_id,
                                               Score.state == State.queued)

@@ -33,6 +33,7 @@ ROUTES = {
     ("POST", "/api/v1/submissions/{submission_id}/cancel"),
     ("DELETE", "/api/v1/submissions/{submission_id}/file"),
     ("POST", "/api/v1/admin/rescore/{benchmark}"),
+    ("POST", "/api/v1/admin/scores/{score_id}/requeue"),
     ("GET", "/api/v1/me/quota"),
     ("POST", "/api/v1/uploads"),
     ("PUT", "/api/v1/uploads/{upload_id}"),

@@ -296,3 +296,32 @@ def test_rescore_and_delete_file(client, recorder: Recorder, make_submission) ->
     assert list(client.app.state.storage.list("uploads")) == []
     other = signup(client, "b@x.org")
     assert client.delete(f"/api/v1/submissions/{sid}/file", headers=other).status_code == 404
+
+
+def test_organiser_requeues_a_failed_score(client, recorder: Recorder, make_submission,  # type: ignore[no-untyped-def]
+                                           monkeypatch) -> None:
+    h = signup(client, "a@x.org")
+    org = signup(client, "o@x.org")
+    with client.app.state.session_factory() as s:
+        s.execute(sa.text("update \"user\" set role = 'organiser' where email = 'o@x.org'"))
+        s.commit()
+    sid = upload(client, h, make_submission()).json()["id"]
+    ctx = tasks.Context(client.app.state.settings)
+    ctx.sender = Recorder()
+    try:
+        with ctx.session() as s:
+            score_id = int(s.scalar(sa.select(Score.id)))
+        url = f"/api/v1/admin/scores/{score_id}/requeue"
+        assert client.post(url, headers=org).status_code == 409  # still queued
+        with monkeypatch.context() as m:
+            m.setattr(tasks, "compute", lambda *_a: (_ for _ in ()).throw(ValueError("bug")))
+            assert tasks.run_score(ctx, score_id, 1) == "failed"
+        assert client.post(url, headers=h).status_code == 403
+        recorder.sent.clear()
+        r = client.post(url, headers=org)
+        assert r.status_code == 200 and (r.json()["status"], r.json()["attempt"]) == ("queued", 2)
+        assert [m.args for m in recorder.sent] == [(score_id, 2)]
+        assert tasks.run_score(ctx, score_id, 2) == "scored"  # the bug was fixed meanwhile
+    finally:
+        ctx.close()
+    assert client.get(f"/api/v1/submissions/{sid}", headers=h).json()["status"] == "scored"
