@@ -90,7 +90,9 @@ def _cfg(name: str, **params: Any) -> MethodConfig:
 RE = "re-implementation"
 _MESHDOG_MEAN = ("meshdog.MeshDoG", _cfg("meshdog-mean", function="mean", n=400))
 _MESHDOG_GAUSS = ("meshdog.MeshDoG", _cfg("meshdog-gauss", function="gauss", n=400))
-_MSER_VW = ("shape_mser.ShapeMSER", _cfg("shape-mser-vw-hks", weights="vw-hks", t_units=512.0,
+# t tuned on michael0 to 8-15 null regions (spec §2.4): 512 u^2 gave 94, 8192 u^2 75,
+# 32768 u^2 29, 65536 u^2 15 (docs/baselines.md); ew-hks keeps 512 u^2 (no t helped it)
+_MSER_VW = ("shape_mser.ShapeMSER", _cfg("shape-mser-vw-hks", weights="vw-hks", t_units=65536.0,
                                         k=K_EIG, delta=0.05, min_area=0.01, max_area=0.5,
                                         max_q=0.5, max_iou=0.9))
 _SIHKS = ("hks.SIHKS", _cfg("si-hks", k=K_EIG, n_freq=6, tau_min=4.0, tau_max=12.0))
@@ -117,12 +119,13 @@ def _entries() -> dict[str, Entry]:
         _point("meshdog-gauss", "Mesh-DoG on Gaussian curvature, 400 points", "meshdog",
                _MESHDOG_GAUSS),
         Entry("shape-mser-vw-hks", "region-detection", 1,
-              "Shape-MSER, vertex-weighted log HKS at t = 512 u^2", CITE["mser"], RE,
+              "Shape-MSER, vertex-weighted log HKS at t = 65536 u^2", CITE["mser"], RE,
               detector=_MSER_VW),
         Entry("shape-mser-ew-hks", "region-detection", 1,
               "Shape-MSER, edge-weighted log 1/heat kernel at t = 512 u^2", CITE["mser"], RE,
               detector=("shape_mser.ShapeMSER", MethodConfig(
-                  "shape-mser-ew-hks", VERSION, _MSER_VW[1].replace(weights="ew-hks").params))),
+                  "shape-mser-ew-hks", VERSION,
+                  _MSER_VW[1].replace(weights="ew-hks", t_units=512.0).params))),
         Entry("hks", "dense-description", 1, "heat kernel signature, 16 log-spaced times",
               CITE["hks"], RE, descriptor=("hks.HKS", _cfg("hks", k=K_EIG, n_times=16))),
         Entry("si-hks", "dense-description", 1, "scale-invariant HKS, 6 frequencies",

@@ -15,8 +15,11 @@ Independent implementation from the paper, label *re-implementation*.
 4. Filters: area in [1 %, 50 %] of A_tot, q <= 0.5, and of two regions whose area-weighted
    IoU exceeds 0.9 the one with the lower q is kept.  Score: 1 - q.
 
-Deviation: t = 512 u^2 is the spec's starting value; it has not been tuned on michael0 to
-8-15 null regions yet (see docs/baselines.md for the counts measured).
+Tuning (spec: t set on michael0 to 8-15 null regions, then frozen): ``vw-hks`` uses
+t = 65536 u^2 (512 u^2 gave 94 regions, 8192 u^2 75, 32768 u^2 29, 65536 u^2 15); at that t
+the HKS is dominated by the first eigenfunctions, so the regions are limbs and extremities.
+``ew-hks`` keeps 512 u^2: no t tried (512..131072 u^2) gave a candidate with q <= 0.5, so it
+usually returns its fallback (the whole valid part) - a known problem.
 """
 
 from __future__ import annotations
