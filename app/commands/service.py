@@ -227,11 +227,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 def cmd_worker(args: argparse.Namespace) -> int:
     from app.config import get_settings
-    from worker.celery_app import make_celery
+    from worker.celery_app import ConfigError, make_celery
 
     settings = get_settings()
     settings.ensure_home()
-    app = make_celery(settings)
+    try:
+        app = make_celery(settings)
+    except ConfigError as exc:
+        print(f"featbench worker: {exc}", file=sys.stderr)
+        return 2
     argv = ["worker", "--loglevel", args.loglevel, "--queues", args.queues,
             "--pool", "prefork",
             "--concurrency", str(args.concurrency or settings.worker_concurrency)]
