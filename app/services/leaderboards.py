@@ -23,9 +23,10 @@ from evaluation.version import EVALUATOR_VERSION
 
 TRACKS = ("point-detection", "region-detection", "point-description", "region-description",
           "dense-description")
-#: Ranking key and whether higher is better, per track (B4: kappa for point detection).
+#: Ranking key and whether higher is better, per track (B4: kappa for point detection;
+#: the description tracks' headline is the mean normalised distance, lower is better).
 RANKING = {"point-detection": ("kappa", True), "region-detection": ("headline", True),
-           "point-description": ("headline", True), "region-description": ("headline", True),
+           "point-description": ("headline", False), "region-description": ("headline", False),
            "dense-description": ("headline", False)}
 
 

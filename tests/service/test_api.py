@@ -177,6 +177,9 @@ def test_ranking_ties_share_a_rank() -> None:
     out = rank(rows, "kappa", higher=True)
     assert [(r["method"], r["rank"]) for r in out] == [("a", 1), ("c", 2), ("b", 2), ("d", 4),
                                                        ("e", 5)]
+    low = rank([{"method": "x", "headline": 0.3}, {"method": "y", "headline": 0.1},
+                {"method": "z", "headline": None}], "headline", higher=False)
+    assert [(r["method"], r["rank"]) for r in low] == [("y", 1), ("x", 2), ("z", 3)]
 
 
 @pytest.fixture
