@@ -52,6 +52,8 @@ DENSE_BELOW = 200
 
 #: Counters for the current shape (fallbacks, guards); the runner resets and reads them.
 STATS: dict[str, int] = {}
+#: Disk-cache hits of this process (kept out of STATS: a warm cache must not change bundles).
+CACHE_HITS: dict[str, int] = {"eig": 0}
 
 
 def bump(key: str, n: int = 1) -> None:
@@ -325,7 +327,7 @@ def _load(key: str) -> Eigenpairs | None:
         os.utime(p)
     except (OSError, ValueError, KeyError):
         return None
-    bump("eig_cache_hit")
+    CACHE_HITS["eig"] += 1
     return ep
 
 

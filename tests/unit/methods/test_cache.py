@@ -63,8 +63,10 @@ def test_disk_cache_roundtrip_slicing_and_lru(tmp_path: Path, monkeypatch: pytes
         assert len(files) == 1 and not list(tmp_path.glob(".tmp-*"))
         cache._EIG_MEMO.clear()
         cache.STATS.clear()
+        hits = cache.CACHE_HITS["eig"]
         small = cache.eigenpairs(s, 8)  # served by slicing the stored K=20 entry
-        assert cache.STATS == {"eig_cache_hit": 1}
+        assert cache.CACHE_HITS["eig"] == hits + 1
+        assert cache.STATS == {}  # hits never reach the bundle's provenance
         np.testing.assert_array_equal(small.evals, ep.evals[:8])
         np.testing.assert_array_equal(small.evecs, ep.evecs[:, :8])
         os.utime(files[0], (1, 1))  # make the first entry the least recently used

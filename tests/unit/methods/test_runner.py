@@ -65,6 +65,19 @@ def test_reruns_are_byte_identical_and_jobs_do_not_matter(bench: Path, tmp_path:
         assert a == b, name
 
 
+def test_a_warm_cache_gives_the_same_bytes(bench: Path, tmp_path: Path) -> None:
+    from evaluation.methods import cache
+
+    e = registry.get("si-hks").with_params(k=K_TEST)
+    cache._EIG_MEMO.clear()
+    cold = run_baseline(e, bench, tmp_path / "cold.zip", cache_dir=tmp_path / "c").out
+    cache._EIG_MEMO.clear()  # the second run reads the disk entries
+    hits = cache.CACHE_HITS["eig"]
+    warm = run_baseline(e, bench, tmp_path / "warm.zip", cache_dir=tmp_path / "c").out
+    assert cache.CACHE_HITS["eig"] > hits
+    assert cold.read_bytes() == warm.read_bytes()
+
+
 def test_a_new_seed_changes_only_random(bench: Path, tmp_path: Path) -> None:
     for name, changes in (("random-50", True), ("fps-50", False), ("meshdog-mean", False)):
         e = registry.get(name)
