@@ -26,7 +26,9 @@ def verify_password(stored: str, password: str) -> tuple[bool, str | None]:
 
 def new_token() -> tuple[str, str]:
     """A fresh bearer token and the sha256 that is stored."""
-    token = secrets.token_urlsafe(32)
+    # The prefix names the secret for scanners and keeps a leading "-" (url-safe base64)
+    # from reading as an option in ``featbench submit --token TOKEN``.
+    token = "fbt_" + secrets.token_urlsafe(32)
     return token, token_digest(token)
 
 

@@ -51,6 +51,15 @@ def test_accounts_and_tokens(client: TestClient) -> None:
     assert len(stored) == 1 and len(stored[0]) == 64  # only the digest is kept (A3)
 
 
+def test_tokens_never_read_as_options() -> None:
+    """A url-safe token may start with "-"; the prefix keeps ``--token TOKEN`` parseable."""
+    from app.auth import new_token
+
+    tokens = [new_token()[0] for _ in range(200)]
+    assert all(t.startswith("fbt_") and len(t) == 47 for t in tokens)
+    assert len(set(tokens)) == 200
+
+
 def test_benchmarks_public_part(client: TestClient) -> None:
     [b] = client.get("/api/v1/benchmarks").json()
     assert (b["name"], b["version"], b["n_shapes"]) == ("tiny", 1, 4)
