@@ -6,6 +6,7 @@ JavaScript, readable offline.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from html import escape
 from typing import Any
@@ -19,10 +20,17 @@ PALETTE = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F
 
 def line_chart(x: Sequence[float], series: Mapping[str, Sequence[float]], *, title: str,
                xlabel: str, ylabel: str, ymax: float = 100.0, width: int = 640,
-               height: int = 400) -> str:
-    """An SVG line chart; ``series`` maps a label to y values aligned with ``x``."""
+               height: int = 400, xlog: bool = False) -> str:
+    """An SVG line chart; ``series`` maps a label to y values aligned with ``x``.
+
+    With ``xlog`` the x axis is logarithmic and points with ``x <= 0`` are left out.
+    """
     left, right, top, bottom = 60, 150, 36, 48
     pw, ph = width - left - right, height - top - bottom
+    if xlog:
+        keep = [i for i, v in enumerate(x) if v > 0]
+        x = [math.log10(x[i]) for i in keep]
+        series = {k: [ys[i] for i in keep if i < len(ys)] for k, ys in series.items()}
     x0, x1 = (min(x), max(x)) if x else (0.0, 1.0)
     span = (x1 - x0) or 1.0
 
@@ -48,8 +56,10 @@ def line_chart(x: Sequence[float], series: Mapping[str, Sequence[float]], *, tit
     for i in range(6):
         v = x0 + span * i / 5
         xx = px(v)
+        lab = f"1e{v:.0f}" if xlog and abs(v - round(v)) < 1e-9 else (
+            f"{10 ** v:.2g}" if xlog else f"{v:.3g}")
         out.append(f'<text x="{xx:.1f}" y="{top + ph + 16}" text-anchor="middle">'
-                   f'{v:.3g}</text>')
+                   f'{lab}</text>')
     out.append(f'<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" '
                'stroke="#444"/>')
     out.append(f'<text x="{left + pw / 2}" y="{height - 10}" text-anchor="middle">'
@@ -71,14 +81,25 @@ def line_chart(x: Sequence[float], series: Mapping[str, Sequence[float]], *, tit
     return "\n".join(out) + "\n"
 
 
-def result_curves_svg(result: Mapping[str, Any]) -> str:
-    """Repeatability (%) per class against rho (points) or overlap (regions)."""
+def result_curves_svg(result: Mapping[str, Any]) -> str | None:
+    """The result's curves per class as SVG, or None when the track has none (dense).
+
+    Detection: repeatability (%) against rho (points) or the overlap threshold (regions).
+    Description: the macro ROC, TPR (%) against FPR on a log axis.
+    """
     curves = result.get("curves") or {}
     grid = curves.get("grid") or []
     by_class = curves.get("by_class") or {}
     order = [c for c in TABLE_ROW_ORDER if by_class.get(c)]
+    if not grid or not order:
+        return None
     series = {ROW_LABELS.get(c, c): [100.0 * v if v is not None else None
                                      for v in by_class[c]] for c in order}
+    if curves.get("x") == "fpr":
+        return line_chart(grid, series, xlog=True,
+                          title=f"{result.get('method', '')} on {result.get('benchmark', '')}: "
+                                "macro ROC per class",
+                          xlabel="false positive rate (log)", ylabel="true positive rate (%)")
     points = result.get("track") == "point-detection"
     return line_chart(
         grid, series,

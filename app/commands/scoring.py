@@ -152,7 +152,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if getattr(args, "plot", None):
         from evaluation.plots import result_curves_svg
 
-        Path(args.plot).write_text(result_curves_svg(result), encoding="utf-8")
+        svg = result_curves_svg(result)
+        if svg is None:
+            print(f"featbench: track {result['track']} has no curves; no plot written",
+                  file=sys.stderr)
+        else:
+            Path(args.plot).write_text(svg, encoding="utf-8")
     _print_table(result, args.table)
     print(f"scored {len(result['per_shape'])} shapes in {elapsed:.1f} s"
           + (f"; result written to {args.out}" if args.out else ""), file=sys.stderr)

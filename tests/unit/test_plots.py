@@ -27,3 +27,18 @@ def test_result_curves_one_line_per_class_in_table_order() -> None:
     root = ET.fromstring(result_curves_svg(res))
     titles = [p.find(f"{NS}title").text for p in root.iter(f"{NS}polyline")]
     assert titles == ["Isometry", "Noise"]  # paper order; empty curves left out
+
+
+def test_description_roc_on_a_log_axis_and_dense_has_none() -> None:
+    fpr = [0.0, 1e-4, 1e-2, 1.0]
+    res = {"track": "point-description", "method": "m", "benchmark": "b",
+           "curves": {"x": "fpr", "y": "tpr", "grid": fpr,
+                      "by_class": {"noise": [0.0, 0.1, 0.5, 1.0]}}}
+    root = ET.fromstring(result_curves_svg(res))
+    (poly,) = root.iter(f"{NS}polyline")
+    pts = [tuple(map(float, p.split(","))) for p in poly.get("points").split()]
+    assert len(pts) == 3  # FPR 0 cannot sit on a log axis
+    xs = [p[0] for p in pts]
+    assert xs[1] - xs[0] == xs[2] - xs[1]  # 1e-4, 1e-2, 1 are equally spaced
+    assert "ROC" in root.find(f"{NS}title").text
+    assert result_curves_svg({"track": "dense-description", "curves": {}}) is None
