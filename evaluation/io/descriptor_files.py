@@ -147,3 +147,94 @@ def check_widths(widths: dict[str, tuple[str, int]], problems: list[Problem]) ->
         if w != common:
             problems.append(Problem("DESCRIPTOR_WIDTH", f"{w} dimensions, the other shapes "
                                     f"have {common}", shape_id=sid, file=file))
+
+
+#: Bytes of descriptor data checked per block when streaming (a few MB, whatever the file).
+STREAM_BLOCK_BYTES = 8 * 2**20
+
+
+def scan_npy_stream(fh: io.RawIOBase | io.BufferedIOBase | object, file: str, shape_id: str,
+                    expected_rows: int | None, problems: list[Problem],
+                    limit: int) -> tuple[int, int, int] | None:
+    """Validate a ``.desc.npy`` read from a stream, header first, then in row blocks.
+
+    Never holds more than :data:`STREAM_BLOCK_BYTES` of data: the header is checked (float
+    dtype, 2-D, row count, declared size within ``limit``), then every block is checked for
+    NaN/inf rows (a warning located by the first bad row, as :func:`check_rows`), and the
+    stream must end exactly where the header says.
+
+    Returns
+    -------
+    (rows, width, n_invalid) or None
+        ``None`` when unusable (the located problem is appended).
+    """
+
+    def bad(code: str, msg: str) -> None:
+        problems.append(Problem(code, msg, shape_id=shape_id, file=file))
+
+    read = fh.read  # type: ignore[attr-defined]
+    try:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy format version {version}")
+    except Exception as exc:  # noqa: BLE001 - a hostile header may raise anything
+        bad("BAD_DESCRIPTOR", f"not a readable .npy file: {exc}")
+        return None
+    if dtype.kind != "f" or dtype.fields is not None:
+        bad("BAD_DESCRIPTOR", f"dtype {dtype} is not a float type (use float32 or float64)")
+        return None
+    if len(shape) != 2:
+        bad("BAD_DESCRIPTOR", f"must be 2-D (rows x dimensions), got shape {shape}")
+        return None
+    n, w = int(shape[0]), int(shape[1])
+    if w < 1:
+        bad("BAD_DESCRIPTOR", f"has {w} columns; descriptors need at least one")
+        return None
+    if expected_rows is not None and n != expected_rows:
+        bad("ROW_COUNT", f"has {n} rows, expected {expected_rows}")
+        return None
+    need = n * w * dtype.itemsize
+    if need > limit:
+        problems.append(Problem("MEMBER_TOO_LARGE", f"declares {need} data bytes, limit "
+                                f"{limit}", shape_id=shape_id, file=file))
+        return None
+    bad_rows = np.zeros(n, dtype=bool)
+    if fortran:  # column-major: one column (n values) at a time, rows accumulated
+        blocks = [(None, j) for j in range(w)]
+        size = n * dtype.itemsize
+    else:
+        step = max(1, STREAM_BLOCK_BYTES // max(1, w * dtype.itemsize))
+        blocks = [(r, min(n, r + step)) for r in range(0, n, step)]
+    try:
+        for a, b in blocks:
+            nbytes = size if a is None else (b - a) * w * dtype.itemsize
+            chunk = read(nbytes)
+            if len(chunk) != nbytes:
+                bad("BAD_DESCRIPTOR", f"truncated: the header {shape} {dtype} needs {need} "
+                    "data bytes")
+                return None
+            vals = np.frombuffer(chunk, dtype=dtype)
+            if a is None:
+                bad_rows |= ~np.isfinite(vals)
+            else:
+                bad_rows[a:b] = ~np.isfinite(vals.reshape(b - a, w)).all(axis=1)
+            del chunk, vals
+        if read(1):
+            bad("BAD_DESCRIPTOR", f"holds more data bytes than the header {shape} {dtype} "
+                f"needs ({need})")
+            return None
+    except Exception as exc:  # noqa: BLE001 - zlib.error, CRC errors, OSError ...
+        bad("BAD_DESCRIPTOR", f"cannot be read: {exc!r}")
+        return None
+    n_bad = int(bad_rows.sum())
+    if n_bad:
+        first = int(np.argmax(bad_rows))
+        problems.append(Problem(
+            "INVALID_ROWS", f"{n_bad} descriptor rows contain NaN or inf (first: row "
+            f"{first + 1}); they are scored as failures", severity="warning",
+            shape_id=shape_id, file=file, line=first + 1))
+    return n, w, n_bad

@@ -23,7 +23,7 @@ import os
 import re
 import stat
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, MutableMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +58,52 @@ class Limits:
     max_total_bytes: int = 1 * 2**30  # all members, uncompressed
     max_ratio: float = 100.0  # uncompressed / compressed, per member
     max_manifest_bytes: int = 64 * 2**10
+    #: dense descriptor files are streamed (never held whole), so they get larger limits
+    #: (platform.md U1: 4 GiB per dense upload)
+    max_dense_entry_bytes: int = 4 * 2**30
+    max_dense_total_bytes: int = 4 * 2**30
+
+
+class Descriptors(MutableMapping[str, np.ndarray]):
+    """Shape id -> descriptor array; streamed dense files are re-read on access, not kept.
+
+    Behaves like a dict.  Values set with ``set_lazy`` are loaded by their loader at every
+    access (nothing is cached), so a multi-GB dense submission is only ever in memory one
+    shape at a time, while the scorer asks for it.
+    """
+
+    def __init__(self, data: dict[str, Any] | None = None):
+        self._arrays: dict[str, np.ndarray] = dict(data or {})
+        self._lazy: dict[str, Callable[[], np.ndarray]] = {}
+
+    def set_lazy(self, key: str, loader: Callable[[], np.ndarray]) -> None:
+        self._arrays.pop(key, None)
+        self._lazy[key] = loader
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key in self._arrays:
+            return self._arrays[key]
+        return self._lazy[key]()
+
+    def __setitem__(self, key: str, value: np.ndarray) -> None:
+        self._lazy.pop(key, None)
+        self._arrays[key] = value
+
+    def __delitem__(self, key: str) -> None:
+        if key in self._arrays:
+            del self._arrays[key]
+        else:
+            del self._lazy[key]
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self._arrays
+        yield from self._lazy
+
+    def __len__(self) -> int:
+        return len(self._arrays) + len(self._lazy)
+
+    def __repr__(self) -> str:
+        return f"Descriptors({sorted(self)})"
 
 
 @dataclass
@@ -74,9 +120,10 @@ class Bundle:
     regions : dict of shape id -> list of (k_i,) int64
         Deduplicated regions.
     n_duplicates : dict of shape id -> int
-    descriptors : dict of shape id -> (k, D) float32 or float64
+    descriptors : Descriptors (a mapping shape id -> (k, D) float32 or float64)
         Description tracks: one row per deduplicated point/region (the first occurrence's
-        row), or per vertex (dense); rows may hold NaN/inf (scored as failures).
+        row), or per vertex (dense); rows may hold NaN/inf (scored as failures).  Dense
+        ``.npy`` files are validated streaming and re-read from the file on access.
     n_invalid_rows : dict of shape id -> int
         Descriptor rows with NaN or inf, after deduplication.
     problems : list of Problem
@@ -89,7 +136,7 @@ class Bundle:
     points: dict[str, IndexArray] = field(default_factory=dict)
     regions: dict[str, list[IndexArray]] = field(default_factory=dict)
     n_duplicates: dict[str, int] = field(default_factory=dict)
-    descriptors: dict[str, np.ndarray] = field(default_factory=dict)
+    descriptors: Descriptors = field(default_factory=Descriptors)
     n_invalid_rows: dict[str, int] = field(default_factory=dict)
     problems: list[Problem] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
@@ -171,9 +218,12 @@ class _Source:
         if name.lower().endswith((".zip", ".tar", ".gz", ".tgz", ".7z", ".rar", ".bz2")):
             self._bad("NESTED_ARCHIVE", name, "nested archives are not accepted")
             return
-        if info.file_size > self.limits.max_entry_bytes:
+        entry_limit = self.limits.max_entry_bytes
+        if name.endswith(".desc.npy"):  # may be a dense file, streamed (limit checked again)
+            entry_limit = max(entry_limit, self.limits.max_dense_entry_bytes)
+        if info.file_size > entry_limit:
             self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
-                      f"limit {self.limits.max_entry_bytes}")
+                      f"limit {entry_limit}")
             return
         if info.compress_size and info.file_size / info.compress_size > self.limits.max_ratio \
                 and info.file_size > 2**20:
@@ -205,6 +255,39 @@ class _Source:
                       f"{self.limits.max_total_bytes} bytes")
             return None
         return data
+
+    def open_member(self, name: str) -> Any:
+        """A binary stream of a member (for streaming reads); the caller closes it."""
+        if self._zip is not None:
+            return self._zip.open(name)
+        return open(self.path / name, "rb")  # noqa: SIM115
+
+    def count(self, nbytes: int, name: str, total_limit: int) -> bool:
+        """Add streamed bytes to the total; False (and a problem) above ``total_limit``."""
+        self._total += nbytes
+        if self._total > total_limit:
+            self._bad("BUNDLE_TOO_LARGE", name, "total uncompressed size above "
+                      f"{total_limit} bytes")
+            return False
+        return True
+
+    def loader(self, name: str, limit: int) -> Callable[[], np.ndarray]:
+        """A function re-reading a (validated) ``.npy`` member whole, for the scorer."""
+        path, is_zip = self.path, self._zip is not None
+
+        def load() -> np.ndarray:
+            if is_zip:
+                with zipfile.ZipFile(path) as z, z.open(name) as fh:
+                    arr = np.lib.format.read_array(fh, allow_pickle=False)
+            else:
+                arr = np.load(path / name, allow_pickle=False)
+            return D._normalise(arr)
+
+        return load
+
+    def display(self, name: str) -> str:
+        """How a member is named in problems (single-file forms name their keys)."""
+        return name
 
     def close(self) -> None:
         if self._zip is not None:
@@ -450,6 +533,9 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
             expected, keep = rows[entry.id]
         else:  # its detection file is missing or unreadable (already reported)
             expected, keep = None, None
+        if dense and have[0] == D.NPY:
+            _stream_dense(bundle, src, entry.id, fname, expected, widths)
+            continue
         raw = src.read(fname)
         if raw is None:
             continue
@@ -469,6 +555,30 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
         bundle.n_invalid_rows[entry.id] = n_bad
         bundle.descriptors[entry.id] = arr
     D.check_widths(widths, problems)
+
+
+def _stream_dense(bundle: Bundle, src: _Source, shape_id: str, fname: str, expected: int,
+                  widths: dict[str, tuple[str, int]]) -> None:
+    """Validate a dense ``.desc.npy`` in row blocks; the array is re-read lazily to score."""
+    lim = src.limits
+    limit = max(lim.max_entry_bytes, lim.max_dense_entry_bytes)
+    try:
+        fh = src.open_member(fname)
+    except Exception as exc:  # noqa: BLE001 - zlib.error, bad headers, ...
+        bundle.problems.append(Problem("UNREADABLE_MEMBER", f"cannot be read: {exc!r}",
+                                       shape_id=shape_id, file=fname))
+        return
+    with fh:
+        res = D.scan_npy_stream(fh, fname, shape_id, expected, bundle.problems, limit)
+        nbytes = fh.tell() if hasattr(fh, "tell") else 0
+    if res is None:
+        return
+    if not src.count(nbytes, fname, max(lim.max_total_bytes, lim.max_dense_total_bytes)):
+        return
+    _, width, n_bad = res
+    widths[shape_id] = (fname, width)
+    bundle.n_invalid_rows[shape_id] = n_bad
+    bundle.descriptors.set_lazy(shape_id, src.loader(fname, limit))
 
 
 def _is_descriptor_file(name: str) -> bool:
