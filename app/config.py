@@ -12,7 +12,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, model_validator
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MiB = 2**20
@@ -32,8 +32,15 @@ class Settings(BaseSettings):
     #: Prefix of every broker key on Redis, so several deployments (or test runs) can share
     #: one server.
     broker_prefix: str = ""
-    #: An HTTP endpoint for S3-compatible storage (only with ``s3://`` URLs).
+    #: S3-compatible storage (only with ``s3://bucket/prefix`` URLs): the server's HTTP(S)
+    #: endpoint (empty: AWS S3), its region, and credentials.  Empty credentials fall back to
+    #: boto3's chain (``AWS_ACCESS_KEY_ID``/``AWS_SECRET_ACCESS_KEY``, ``AWS_PROFILE``, an
+    #: instance or task role).
     storage_endpoint: str = ""
+    storage_region: str = ""
+    s3_access_key_id: str = ""
+    s3_secret_access_key: SecretStr = SecretStr("")
+    s3_session_token: SecretStr = SecretStr("")
 
     # Lifecycle (platform.md L3-L7).
     heartbeat_s: float = Field(30.0, gt=0)

@@ -56,7 +56,7 @@ def create_app(settings: Settings | None = None,
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_session_factory(engine)
-    app.state.storage = make_storage(settings.storage_url)
+    app.state.storage = make_storage(settings)
     app.state.sender = sender or dispatch.celery_sender(settings)
 
     @app.get(f"{API}/health", response_model=Health, tags=["health"])

@@ -69,7 +69,7 @@ class Context:
     @property
     def storage(self) -> Storage:
         if self._storage is None:
-            self._storage = make_storage(self.settings.storage_url)
+            self._storage = make_storage(self.settings)
         return self._storage
 
     def close(self) -> None:

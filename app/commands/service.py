@@ -79,7 +79,7 @@ def register_dir(settings: Any, directory: str | Path, name: str | None = None) 
     engine = make_engine(settings)
     try:
         with make_session_factory(engine)() as session:
-            row = benchmarks.register(session, make_storage(settings.storage_url), directory,
+            row = benchmarks.register(session, make_storage(settings), directory,
                                       name)
             session.commit()
             return row

@@ -184,3 +184,38 @@ def upload(client: TestClient, headers: dict[str, str], path: Path, benchmark: s
         return client.post("/api/v1/submissions", headers=headers,
                            data={"benchmark": benchmark, **data},
                            files={"file": (path.name, f, "application/zip")})
+
+
+# --- a real S3-compatible server on the loopback -------------------------------------------
+
+S3_BUCKET = "featbench-test"
+S3_CREDS = {"storage_region": "us-east-1", "s3_access_key_id": "testing",
+            "s3_secret_access_key": "testing"}
+
+
+@pytest.fixture(scope="session")
+def s3_endpoint() -> Iterator[str]:
+    """moto's standalone S3 server on a free 127.0.0.1 port (real HTTP, no network beyond the
+    loopback), with the bucket ``featbench-test``; tests use a fresh prefix each."""
+    import logging
+
+    import boto3
+    from moto.server import ThreadedMotoServer
+
+    logging.getLogger("werkzeug").setLevel(logging.ERROR)  # one access line per request
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    host, port = server.get_host_and_port()
+    endpoint = f"http://{host}:{port}"
+    boto3.session.Session().client(
+        "s3", endpoint_url=endpoint, region_name="us-east-1", aws_access_key_id="testing",
+        aws_secret_access_key="testing").create_bucket(Bucket=S3_BUCKET)
+    yield endpoint
+    server.stop()
+
+
+@pytest.fixture
+def s3_settings(s3_endpoint: str) -> dict[str, str]:
+    """Settings fields for a fresh ``s3://featbench-test/<unique prefix>``."""
+    return {"storage_url": f"s3://{S3_BUCKET}/t-{uuid.uuid4().hex[:12]}",
+            "storage_endpoint": s3_endpoint, **S3_CREDS}

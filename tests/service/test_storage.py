@@ -1,4 +1,5 @@
-"""The storage contract (S2) on LocalStorage."""
+"""The storage contract (S2): one suite, run on LocalStorage and on S3Storage against a real
+S3-compatible server on 127.0.0.1 (moto's standalone server, ``s3_endpoint``)."""
 
 from __future__ import annotations
 
@@ -7,15 +8,30 @@ from pathlib import Path
 
 import pytest
 
-from app.storage import LocalStorage, make_storage
+from app.config import Settings
+from app.storage import CHUNK, LocalStorage, S3Storage, Storage, StorageError, make_storage
 
 
-@pytest.fixture
-def storage(tmp_path: Path) -> LocalStorage:
-    return LocalStorage(tmp_path / "store")
+@pytest.fixture(params=["local", "s3"])
+def storage(request: pytest.FixtureRequest, tmp_path: Path) -> Storage:
+    if request.param == "local":
+        return LocalStorage(tmp_path / "store")
+    s3 = request.getfixturevalue("s3_settings")
+    st = make_storage(Settings(home=tmp_path / "home", **s3))
+    assert isinstance(st, S3Storage)
+    return st
 
 
-def test_put_get_list_delete(storage: LocalStorage, tmp_path: Path) -> None:
+def leftovers(storage: Storage) -> list[str]:
+    """What a failed put could have left behind: temporary files or multipart uploads."""
+    if isinstance(storage, LocalStorage):
+        return [p.name for p in (storage.root / "uploads").rglob(".put-*")]
+    assert isinstance(storage, S3Storage)
+    r = storage.client.list_multipart_uploads(Bucket=storage.bucket, Prefix=storage.prefix)
+    return [u["Key"] for u in r.get("Uploads", [])]
+
+
+def test_put_get_list_delete(storage: Storage, tmp_path: Path) -> None:
     data = bytes(range(256)) * 1000
     assert storage.put("uploads", "a/b.zip", io.BytesIO(data)) == len(data)
     assert storage.exists("uploads", "a/b.zip")
@@ -25,40 +41,134 @@ def test_put_get_list_delete(storage: LocalStorage, tmp_path: Path) -> None:
     assert storage.get_file("uploads", "a/b.zip", tmp_path / "out.bin").read_bytes() == data
     storage.put("uploads", "a/c.zip", io.BytesIO(b"x"))
     assert list(storage.list("uploads", "a/")) == ["a/b.zip", "a/c.zip"]
+    assert list(storage.list("public")) == []
     assert storage.delete("uploads", "a/b.zip") is True
     assert storage.delete("uploads", "a/b.zip") is False
     assert list(storage.list("uploads")) == ["a/c.zip"]
 
 
-def test_failed_put_leaves_nothing(storage: LocalStorage) -> None:
-    class Broken(io.RawIOBase):
-        def __init__(self) -> None:
-            self.n = 0
+def test_put_replaces_and_empty_objects(storage: Storage, tmp_path: Path) -> None:
+    storage.put("public", "k", io.BytesIO(b"old"))
+    assert storage.put("public", "k", io.BytesIO(b"")) == 0
+    with storage.open("public", "k") as f:
+        assert f.read() == b""
+    src = tmp_path / "src.bin"
+    src.write_bytes(b"new")
+    assert storage.put_file("public", "k", src) == 3
+    with storage.open("public", "k") as f:
+        assert f.read() == b"new"
 
-        def read(self, size: int = -1) -> bytes:
-            self.n += 1
-            if self.n > 2:
-                raise OSError("connection reset")
-            return b"y" * 1024
 
+def test_missing_objects(storage: Storage, tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        storage.open("private", "nope")
+    with pytest.raises(FileNotFoundError):
+        storage.get_file("private", "nope", tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+    assert list(tmp_path.glob("x*")) == []
+    assert not storage.exists("private", "nope")
+    assert storage.delete("private", "nope") is False
+
+
+class Trickle(io.RawIOBase):
+    """``total`` bytes returned at most ``step`` at a time, failing after ``fail_after``."""
+
+    def __init__(self, total: int, step: int = 1024, fail_after: int | None = None) -> None:
+        self.left, self.step, self.fail_after, self.sent = total, step, fail_after, 0
+
+    def read(self, size: int = -1) -> bytes:
+        if self.fail_after is not None and self.sent >= self.fail_after:
+            raise OSError("connection reset")
+        n = min(self.left, self.step if size < 0 else min(size, self.step))
+        self.left -= n
+        self.sent += n
+        return bytes([self.sent % 251]) * n
+
+
+def test_failed_put_leaves_nothing(storage: Storage) -> None:
     with pytest.raises(OSError, match="connection reset"):
-        storage.put("uploads", "k.zip", Broken())  # type: ignore[arg-type]
+        storage.put("uploads", "k.zip", Trickle(10**9, fail_after=2048))  # type: ignore[arg-type]
     assert not storage.exists("uploads", "k.zip")
     assert list(storage.list("uploads")) == []
-    assert [p.name for p in (storage.root / "uploads").iterdir()] == []
+    assert leftovers(storage) == []
+    if isinstance(storage, LocalStorage):
+        assert [p.name for p in (storage.root / "uploads").iterdir()] == []
 
 
-@pytest.mark.parametrize("key", ["../x", "/etc/passwd", "a/../../x", "a\\b", "", "a//b"])
-def test_keys_cannot_escape(storage: LocalStorage, key: str) -> None:
+def test_large_put_streams_in_parts(storage: Storage, tmp_path: Path) -> None:
+    """Beyond one part S3 takes a multipart upload (short reads are topped up to a full
+    part); a failure after some parts were sent aborts it: no object, no upload left."""
+    n = 2 * CHUNK + 12345
+    assert storage.put("uploads", "big", Trickle(n, step=3 * 2**20)) == n  # type: ignore[arg-type]
+    out = storage.get_file("uploads", "big", tmp_path / "big")
+    assert out.stat().st_size == n
+    if isinstance(storage, S3Storage):
+        head = storage.client.head_object(Bucket=storage.bucket, Key=f"{storage.prefix}/uploads/big")
+        assert head["ETag"].endswith('-3"')  # three parts
+    with pytest.raises(OSError, match="connection reset"):
+        storage.put("uploads", "big2", Trickle(n, step=2**20, fail_after=CHUNK + 2**20))  # type: ignore[arg-type]
+    assert not storage.exists("uploads", "big2")
+    assert leftovers(storage) == []
+
+
+@pytest.mark.parametrize("key", ["../x", "/etc/passwd", "a/../../x", "a\\b", "", "a//b",
+                                 "./x", "a/"])
+def test_keys_cannot_escape(storage: Storage, key: str) -> None:
     with pytest.raises(ValueError, match="invalid storage key"):
         storage.put("public", key, io.BytesIO(b""))
+    with pytest.raises(ValueError, match="invalid storage key"):
+        storage.open("public", key)
+    with pytest.raises(ValueError, match="invalid storage key"):
+        storage.delete("public", key)
 
 
-def test_unknown_namespace(storage: LocalStorage) -> None:
+def test_unknown_namespace(storage: Storage) -> None:
     with pytest.raises(ValueError, match="namespace"):
         storage.exists("groundtruth", "x")
+    with pytest.raises(ValueError, match="namespace"):
+        list(storage.list("groundtruth"))
 
 
-def test_s3_is_a_documented_stub() -> None:
-    with pytest.raises(NotImplementedError, match="S3"):
-        make_storage("s3://bucket/prefix")
+# --- S3 specifics ----------------------------------------------------------------------------
+
+def test_make_storage_picks_s3(tmp_path: Path) -> None:
+    s = Settings(home=tmp_path, storage_url="s3://bkt/some/prefix/",
+                 storage_endpoint="http://127.0.0.1:9", storage_region="eu-west-1",
+                 s3_access_key_id="AK", s3_secret_access_key="SK")  # type: ignore[arg-type]
+    st = make_storage(s)
+    assert isinstance(st, S3Storage)
+    assert (st.bucket, st.prefix) == ("bkt", "some/prefix")
+    assert st.client.meta.endpoint_url == "http://127.0.0.1:9"
+    assert st.client.meta.region_name == "eu-west-1"
+    assert "SK" not in repr(s)  # the secret is a SecretStr
+    assert st._key("private", "a/b") == "some/prefix/private/a/b"
+    assert isinstance(make_storage(str(tmp_path)), LocalStorage)
+    with pytest.raises(ValueError, match="bucket"):
+        make_storage("s3:///x")
+
+
+def test_s3_objects_stay_under_the_prefix(s3_settings: dict[str, str], tmp_path: Path) -> None:
+    st = make_storage(Settings(home=tmp_path, **s3_settings))  # type: ignore[arg-type]
+    assert isinstance(st, S3Storage)
+    st.put("private", "benchmarks/h/gt.npz", io.BytesIO(b"gt"))
+    r = st.client.list_objects_v2(Bucket=st.bucket, Prefix=st.prefix + "/")
+    assert [o["Key"] for o in r["Contents"]] == [f"{st.prefix}/private/benchmarks/h/gt.npz"]
+
+
+def test_s3_failures_are_storage_errors(tmp_path: Path) -> None:
+    """An unreachable server (or a refused request) is infrastructure (retried, L5)."""
+    st = make_storage(Settings(home=tmp_path, storage_url="s3://bkt/p",
+                               storage_endpoint="http://127.0.0.1:9", **{  # type: ignore[arg-type]
+                                   "storage_region": "us-east-1", "s3_access_key_id": "a",
+                                   "s3_secret_access_key": "b"}))
+    assert isinstance(st, S3Storage)
+    st.client.meta.config.retries = {"max_attempts": 1}
+    with pytest.raises(StorageError):
+        st.exists("public", "x")
+
+
+def test_s3_missing_bucket_is_a_storage_error(s3_endpoint: str, tmp_path: Path) -> None:
+    st = S3Storage("no-such-bucket", endpoint_url=s3_endpoint, region="us-east-1",
+                   access_key_id="testing", secret_access_key="testing")
+    with pytest.raises(StorageError, match="NoSuchBucket"):
+        st.put("public", "x", io.BytesIO(b"x"))
