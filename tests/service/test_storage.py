@@ -172,3 +172,43 @@ def test_s3_missing_bucket_is_a_storage_error(s3_endpoint: str, tmp_path: Path) 
                    access_key_id="testing", secret_access_key="testing")
     with pytest.raises(StorageError, match="NoSuchBucket"):
         st.put("public", "x", io.BytesIO(b"x"))
+
+
+def test_service_end_to_end_on_s3(tmp_path: Path, sqlite_url: str, tiny_bench: Path,
+                                  make_submission, s3_settings: dict[str, str]) -> None:  # type: ignore[no-untyped-def]
+    """Register, download, upload and score with every object on the S3 server."""
+    import sqlalchemy as sa
+    from fastapi.testclient import TestClient
+
+    from app.commands.service import register_dir
+    from app.main import create_app
+    from app.migrate import upgrade
+    from app.models import Score, State
+    from tests.service.conftest import Recorder, service_settings, signup, upload
+    from worker import tasks
+
+    settings = service_settings(tmp_path, sqlite_url, **s3_settings)
+    upgrade(settings.database_url)
+    register_dir(settings, tiny_bench)
+    st = make_storage(settings)
+    assert isinstance(st, S3Storage)
+    assert any(k.endswith("groundtruth/tiny.noise.1.npz") for k in st.list("private"))
+    app = create_app(settings, sender=Recorder())
+    with TestClient(app) as client:
+        r = client.get("/api/v1/benchmarks/tiny/download")
+        assert r.status_code == 200 and r.content[:2] == b"PK"
+        h = signup(client, "s3@x.org")
+        assert upload(client, h, make_submission()).status_code == 202
+    app.state.engine.dispose()
+    assert len(list(st.list("uploads"))) == 1
+    ctx = tasks.Context(settings)
+    ctx.sender = Recorder()
+    try:
+        with ctx.session() as s:
+            score_id = int(s.scalar(sa.select(Score.id)))
+        assert tasks.run_score(ctx, score_id, 1) == "scored"
+        with ctx.session() as s:
+            row = s.get(Score, score_id)
+            assert row is not None and row.state == State.scored and row.kappa == 100.0
+    finally:
+        ctx.close()
