@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from evaluation.errors import Problem
 
-NPY, TXT = ".desc.npy", ".desc.txt"
+NPY, TXT, CSV = ".desc.npy", ".desc.txt", ".desc.csv"
 DescArray = npt.NDArray[np.floating]
 
 
@@ -91,7 +91,7 @@ def read_txt(raw: bytes, file: str, shape_id: str, expected_rows: int | None,
     lines: list[int] = []
     tokens: list[list[str]] = []
     for ln, line in enumerate(text.splitlines(), start=1):
-        toks = line.split("#", 1)[0].split()
+        toks = line.split("#", 1)[0].replace(",", " ").split()  # .desc.csv: commas
         if toks:
             lines.append(ln)
             tokens.append(toks)

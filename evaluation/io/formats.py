@@ -24,7 +24,7 @@ import re
 import stat
 import zipfile
 from collections.abc import Callable, Iterator, MutableMapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -188,6 +188,11 @@ class _Source:
             except Exception as exc:  # corrupt header fields (found by the property test)
                 self._bad("BAD_ARCHIVE", info.filename or "?", f"corrupt zip entry: {exc!r}")
 
+    @staticmethod
+    def _unsafe_name(name: str) -> bool:
+        return bool(name.startswith(("/", "\\")) or ".." in name.split("/") or "\\" in name
+                    or "/" in name.rstrip("/") or re.match(r"^[A-Za-z]:", name))
+
     def _check_member(self, info: zipfile.ZipInfo, seen: set[str]) -> None:
         """Check one member before anything is read; accepted names go to ``names``."""
         name = info.filename
@@ -195,8 +200,7 @@ class _Source:
             self._bad("UNSAFE_MEMBER", "?", "a member has an empty name")
             return
         mode = (info.external_attr >> 16) & 0xFFFF
-        if (name.startswith(("/", "\\")) or ".." in name.split("/") or "\\" in name
-                or "/" in name.rstrip("/") or re.match(r"^[A-Za-z]:", name)):
+        if self._unsafe_name(name):
             self._bad("UNSAFE_MEMBER", name, "only bare file names are accepted (no "
                       "folders, absolute paths or '..'); zip the files, not their folder")
             return
@@ -219,7 +223,7 @@ class _Source:
             self._bad("NESTED_ARCHIVE", name, "nested archives are not accepted")
             return
         entry_limit = self.limits.max_entry_bytes
-        if name.endswith(".desc.npy"):  # may be a dense file, streamed (limit checked again)
+        if name.endswith((".desc.npy", "/descriptors.npy")):  # may be a dense file, streamed (limit checked again)
             entry_limit = max(entry_limit, self.limits.max_dense_entry_bytes)
         if info.file_size > entry_limit:
             self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
@@ -237,10 +241,7 @@ class _Source:
         """Read a member with a counted size limit; ``None`` (and a problem) on failure."""
         limit = self.limits.max_entry_bytes if limit is None else limit
         try:
-            if self._zip is not None:
-                fh: io.BufferedIOBase = self._zip.open(name)  # type: ignore[assignment]
-            else:
-                fh = open(self.path / name, "rb")  # noqa: SIM115
+            fh = self.open_member(name)
             with fh:
                 data = fh.read(limit + 1)
         except Exception as exc:  # zlib.error, bad headers, ... : never an unhandled crash
@@ -259,8 +260,12 @@ class _Source:
     def open_member(self, name: str) -> Any:
         """A binary stream of a member (for streaming reads); the caller closes it."""
         if self._zip is not None:
-            return self._zip.open(name)
+            return self._zip.open(self._member(name))
         return open(self.path / name, "rb")  # noqa: SIM115
+
+    def _member(self, name: str) -> str:
+        """The archive member behind a bundle file name (the same, except in .npz forms)."""
+        return name
 
     def count(self, nbytes: int, name: str, total_limit: int) -> bool:
         """Add streamed bytes to the total; False (and a problem) above ``total_limit``."""
@@ -273,11 +278,11 @@ class _Source:
 
     def loader(self, name: str, limit: int) -> Callable[[], np.ndarray]:
         """A function re-reading a (validated) ``.npy`` member whole, for the scorer."""
-        path, is_zip = self.path, self._zip is not None
+        path, is_zip, member = self.path, self._zip is not None, self._member(name)
 
         def load() -> np.ndarray:
             if is_zip:
-                with zipfile.ZipFile(path) as z, z.open(name) as fh:
+                with zipfile.ZipFile(path) as z, z.open(member) as fh:
                     arr = np.lib.format.read_array(fh, allow_pickle=False)
             else:
                 arr = np.load(path / name, allow_pickle=False)
@@ -297,7 +302,7 @@ class _Source:
 def _tokens(text: str) -> Iterator[tuple[int, int, str]]:
     """(line, column, token) of every whitespace-separated token, 1-based, '#' comments."""
     for ln, line in enumerate(text.splitlines(), start=1):
-        line = line.split("#", 1)[0]
+        line = line.split("#", 1)[0].replace(",", " ")  # CSV rows are accepted too
         for col, tok in enumerate(line.split(), start=1):
             yield ln, col, tok
 
@@ -392,13 +397,27 @@ def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
     if not p.exists():
         problems.append(Problem("NOT_FOUND", f"{p} does not exist", file=str(p)))
         return bundle
-    src = _Source(p, limits, problems)
+    src = _open_source(p, limits, problems)
     try:
         _read_into(bundle, src, manifest, expect_track)
+    except Exception as exc:  # noqa: BLE001 - last resort: a report, never a crash
+        problems.append(Problem("UNREADABLE_MEMBER", f"cannot be read: {exc!r}", file=p.name))
     finally:
         src.close()
+    problems[:] = [replace(q, file=src.display(q.file)) if q.file else q for q in problems]
     del problems[MAX_PROBLEMS:]
     return bundle
+
+
+def _open_source(path: Path, limits: Limits, problems: list[Problem]) -> _Source:
+    """The reader of a bundle: zip or directory, or a single ``.npz`` / ``.h5`` file."""
+    suffix = path.suffix.lower()
+    if path.is_file() and suffix in (".npz", ".h5", ".hdf5"):
+        from evaluation.io import single_file
+
+        cls = single_file.NpzSource if suffix == ".npz" else single_file.H5Source
+        return cls(path, limits, problems)
+    return _Source(path, limits, problems)
 
 
 def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
@@ -516,15 +535,16 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
                                     "benchmark (ignored)", severity="warning", file=name))
     widths: dict[str, tuple[str, int]] = {}
     for entry in manifest.shapes:
-        have = [ext for ext in (D.NPY, D.TXT) if f"{entry.id}{ext}" in src.names]
+        have = [ext for ext in (D.NPY, D.TXT, D.CSV) if f"{entry.id}{ext}" in src.names]
         if not have:
             problems.append(Problem("MISSING_DESCRIPTOR", f"no {D.NPY} (or {D.TXT}) file for "
                                     f"shape {entry.id}", shape_id=entry.id,
                                     file=f"{entry.id}{D.NPY}"))
             continue
         if len(have) > 1:
-            problems.append(Problem("DUPLICATE_DESCRIPTOR", f"both {D.NPY} and {D.TXT} given; "
-                                    "keep one", shape_id=entry.id, file=f"{entry.id}{D.TXT}"))
+            problems.append(Problem("DUPLICATE_DESCRIPTOR", f"both {have[0]} and {have[1]} "
+                                    "given; keep one", shape_id=entry.id,
+                                    file=f"{entry.id}{have[1]}"))
             continue
         fname = f"{entry.id}{have[0]}"
         if dense:
@@ -582,7 +602,7 @@ def _stream_dense(bundle: Bundle, src: _Source, shape_id: str, fname: str, expec
 
 
 def _is_descriptor_file(name: str) -> bool:
-    return name.endswith((".desc.npy", ".desc.txt"))
+    return name.endswith((D.NPY, D.TXT, D.CSV))
 
 
 def validate(path: str | os.PathLike[str], manifest: Manifest, *,
@@ -612,12 +632,23 @@ def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
     regions : dict of shape id -> list of int arrays, optional
     descriptors : dict of shape id -> (k, D) float array, optional
         Description tracks: one row per point/region as written, or per vertex (dense).
-    descriptor_format : {"npy", "txt"}
-        ``<shape_id>.desc.npy`` (dtype kept) or ``.desc.txt`` (``repr`` of each value).
+    descriptor_format : {"npy", "txt", "csv"}
+        ``<shape_id>.desc.npy`` (dtype kept), ``.desc.txt`` (``repr`` of each value) or
+        ``.desc.csv`` (comma-separated).  Ignored by the single-file forms.
+
+    A path ending in ``.npz`` or ``.h5`` writes the single-file form instead (keys
+    ``manifest``, ``<shape_id>/points``, ``<shape_id>/regions`` + ``regions_offsets``,
+    ``<shape_id>/descriptors``; see :mod:`evaluation.io.single_file`).
     """
     if track not in TRACKS:
         raise ValueError(f"unknown track {track!r}")
+    if descriptor_format not in ("npy", "txt", "csv"):
+        raise ValueError(f"unknown descriptor_format {descriptor_format!r}")
     out = Path(path)
+    if out.suffix.lower() in (".npz", ".h5", ".hdf5"):
+        man = {"track": track, "method": method, "index_base": index_base,
+               **(extra_manifest or {})}
+        return _write_single_file(out, man, points or {}, regions or {}, descriptors or {})
     tmp = out.with_name(out.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
         man = {"track": track, "method": method, "index_base": index_base,
@@ -636,10 +667,47 @@ def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,
                 buf = io.BytesIO()
                 np.save(buf, arr, allow_pickle=False)
                 z.writestr(f"{sid}{D.NPY}", buf.getvalue())
-            elif descriptor_format == "txt":
-                text = "\n".join(" ".join(repr(float(v)) for v in row) for row in arr.tolist())
-                z.writestr(f"{sid}{D.TXT}", text + ("\n" if len(arr) else ""))
             else:
-                raise ValueError(f"unknown descriptor_format {descriptor_format!r}")
+                sep, ext = (" ", D.TXT) if descriptor_format == "txt" else (",", D.CSV)
+                text = "\n".join(sep.join(repr(float(v)) for v in row) for row in arr.tolist())
+                z.writestr(f"{sid}{ext}", text + ("\n" if len(arr) else ""))
+    os.replace(tmp, out)
+    return out
+
+
+def single_file_arrays(manifest: dict[str, Any], points: dict[str, object],
+                       regions: dict[str, list[object]],
+                       descriptors: dict[str, object]) -> dict[str, np.ndarray]:
+    """The ``key -> array`` content of a single-file (``.npz`` / ``.h5``) submission."""
+    arrays: dict[str, np.ndarray] = {"manifest": np.asarray(json.dumps(manifest))}
+    for sid, idx in points.items():
+        arrays[f"{sid}/points"] = np.asarray(idx, dtype=np.int64).ravel()
+    for sid, regs in regions.items():
+        parts = [np.asarray(r, dtype=np.int64).ravel() for r in regs]
+        arrays[f"{sid}/regions"] = (np.concatenate(parts) if parts
+                                    else np.zeros(0, dtype=np.int64))
+        arrays[f"{sid}/regions_offsets"] = np.concatenate(
+            [[0], np.cumsum([len(r) for r in parts], dtype=np.int64)]).astype(np.int64)
+    for sid, desc in descriptors.items():
+        arrays[f"{sid}/descriptors"] = np.asarray(desc)
+    return arrays
+
+
+def _write_single_file(out: Path, manifest: dict[str, Any], points: dict[str, object],
+                       regions: dict[str, list[object]], descriptors: dict[str, object]) -> Path:
+    arrays = single_file_arrays(manifest, points, regions, descriptors)
+    tmp = out.with_name(out.name + ".tmp")
+    if out.suffix.lower() == ".npz":
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)  # type: ignore[arg-type]
+    else:
+        import h5py
+
+        with h5py.File(tmp, "w") as f:
+            for key, arr in arrays.items():
+                if key == "manifest":
+                    f[key] = json.dumps(manifest)
+                else:
+                    f.create_dataset(key, data=arr)
     os.replace(tmp, out)
     return out
