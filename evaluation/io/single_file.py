@@ -100,7 +100,15 @@ class _ArraySource(_Source):
 
     # -- the _Source interface --------------------------------------------------------------
     def display(self, name: str) -> str:
-        return self._files.get(name, name)
+        """Problems name the key: ``m.null.0/points``, also for a missing one."""
+        if name in self._files:
+            return self._files[name]
+        if name == MANIFEST_NAME:
+            return "manifest"
+        for kind, suffix in (*KINDS.items(), ("descriptors", D.TXT), ("descriptors", D.CSV)):
+            if name.endswith(suffix):
+                return f"{name[:-len(suffix)]}/{kind}"
+        return name
 
     def _problem(self, code: str, key: str, message: str) -> None:
         m = _KEY_RE.match(key)
