@@ -222,6 +222,12 @@ class NpzSource(_ArraySource):
     def _has(self, key: str) -> bool:
         return key in self._members
 
+    def display(self, name: str) -> str:
+        """Members are named by their key (``m.null.0/points``, not ``.../points.npy``)."""
+        if name not in self._files and name.endswith(".npy") and not name.endswith(D.NPY):
+            return name[:-4]
+        return super().display(name)
+
     def _member(self, name: str) -> str:
         return self._members.get(self._files.get(name, name), name)
 
