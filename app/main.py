@@ -12,6 +12,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from app.api import accounts, benchmarks, leaderboards, methods, submissions, uploads
 from app.api.deps import api_rate
+from app.api.docs import COMMON, errors
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.ratelimit import Limiter
@@ -59,14 +60,15 @@ def create_app(settings: Settings | None = None,
     app.state.storage = make_storage(settings)
     app.state.sender = sender or dispatch.celery_sender(settings)
 
-    @app.get(f"{API}/health", response_model=Health, tags=["health"])
+    @app.get(f"{API}/health", response_model=Health, tags=["health"],
+             summary="Liveness check", responses=errors(500))
     def health() -> Health:
         return Health(status="ok")
 
     app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, uploads.router,
               methods.router, leaderboards.router):
-        app.include_router(r, prefix=API, dependencies=[Depends(api_rate)])
+        app.include_router(r, prefix=API, dependencies=[Depends(api_rate)], responses=COMMON)
 
     @app.exception_handler(ServiceError)
     async def _service(_: Request, exc: ServiceError) -> JSONResponse:

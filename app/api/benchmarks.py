@@ -8,24 +8,29 @@ from fastapi import APIRouter
 from fastapi.responses import StreamingResponse
 
 from app.api.deps import SessionDep, StorageDep
+from app.api.docs import errors
 from app.schemas import BenchmarkDetail, BenchmarkPublic
 from app.services import benchmarks
 
 router = APIRouter(tags=["benchmarks"])
 
 
-@router.get("/benchmarks", response_model=list[BenchmarkPublic])
+@router.get("/benchmarks", response_model=list[BenchmarkPublic],
+            summary="List the active benchmarks")
 def list_benchmarks(session: SessionDep) -> list[BenchmarkPublic]:
     return [BenchmarkPublic.model_validate(b) for b in benchmarks.list_active(session)]
 
 
-@router.get("/benchmarks/{name}", response_model=BenchmarkDetail)
+@router.get("/benchmarks/{name}", response_model=BenchmarkDetail,
+            summary="Read a benchmark and its public manifest", responses=errors(404, 422))
 def get_benchmark(name: str, session: SessionDep) -> BenchmarkDetail:
     return BenchmarkDetail.model_validate(benchmarks.active(session, name))
 
 
 @router.get("/benchmarks/{name}/download", response_class=StreamingResponse,
-            responses={200: {"content": {"application/zip": {}}}})
+            summary="Download the public benchmark zip",
+            responses={200: {"content": {"application/zip": {}}, "description": "the zip"},
+                       **errors(404, 422)})
 def download(name: str, session: SessionDep, storage: StorageDep) -> StreamingResponse:
     """The zip built at registration from the allow-list: ``benchmark.json`` and ``shapes/``."""
     bench = benchmarks.active(session, name)

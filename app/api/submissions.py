@@ -7,8 +7,8 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, UploadFile
 
 from app.api.deps import CurrentUser, Organiser, SessionDep, SettingsDep, StorageDep
+from app.api.docs import errors
 from app.schemas import (
-    ErrorBody,
     Quota,
     RescoreReport,
     SubmissionAccepted,
@@ -20,8 +20,8 @@ router = APIRouter(tags=["submissions"])
 
 
 @router.post("/submissions", status_code=202, response_model=SubmissionAccepted,
-             responses={413: {"model": ErrorBody}, 422: {"model": ErrorBody},
-                        429: {"model": ErrorBody}})
+             summary="Upload a submission (validated, then queued)",
+             responses=errors(401, 404, 413, 422, 429))
 def create_submission(user: CurrentUser, session: SessionDep, settings: SettingsDep,
                       storage: StorageDep, file: Annotated[UploadFile, File()],
                       benchmark: Annotated[str, Form()],
@@ -49,7 +49,8 @@ def _public(session: SessionDep, sub: submissions.Submission) -> SubmissionPubli
         rescorable=sub.storage_key is not None)
 
 
-@router.get("/submissions", response_model=list[SubmissionPublic])
+@router.get("/submissions", response_model=list[SubmissionPublic],
+            summary="List my submissions", responses=errors(401))
 def my_submissions(user: CurrentUser, session: SessionDep) -> list[SubmissionPublic]:
     """The caller's latest 100 submissions, newest first (``result`` omitted: fetch one)."""
     return [_public(session, sub).model_copy(update={"result": None})
@@ -57,14 +58,14 @@ def my_submissions(user: CurrentUser, session: SessionDep) -> list[SubmissionPub
 
 
 @router.get("/submissions/{submission_id}", response_model=SubmissionPublic,
-            responses={404: {"model": ErrorBody}})
+            summary="Read my submission and its result", responses=errors(401, 404, 422))
 def get_submission(submission_id: int, user: CurrentUser,
                    session: SessionDep) -> SubmissionPublic:
     return _public(session, submissions.for_user(session, user, submission_id))
 
 
 @router.post("/submissions/{submission_id}/cancel", response_model=SubmissionPublic,
-             responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+             summary="Cancel a queued submission", responses=errors(401, 404, 409, 422))
 def cancel_submission(submission_id: int, user: CurrentUser,
                       session: SessionDep) -> SubmissionPublic:
     submissions.cancel(session, user, submission_id)
@@ -73,7 +74,7 @@ def cancel_submission(submission_id: int, user: CurrentUser,
 
 
 @router.delete("/submissions/{submission_id}/file", response_model=SubmissionPublic,
-               responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+               summary="Delete my stored upload", responses=errors(401, 404, 409, 422))
 def delete_file(submission_id: int, user: CurrentUser, session: SessionDep,
                 storage: StorageDep) -> SubmissionPublic:
     """Delete the stored upload; its scores stay (not rescorable afterwards)."""
@@ -83,7 +84,8 @@ def delete_file(submission_id: int, user: CurrentUser, session: SessionDep,
 
 
 @router.post("/admin/rescore/{benchmark}", response_model=RescoreReport,
-             responses={403: {"model": ErrorBody}}, tags=["organiser"])
+             summary="Rescore a benchmark (organiser)",
+             responses=errors(401, 403, 404, 422), tags=["organiser"])
 def rescore(benchmark: str, user: Organiser, session: SessionDep,
             settings: SettingsDep) -> RescoreReport:
     """Queue scores under the current evaluator for every rescorable submission (V2)."""
@@ -93,8 +95,8 @@ def rescore(benchmark: str, user: Organiser, session: SessionDep,
 
 
 @router.post("/admin/scores/{score_id}/requeue", response_model=SubmissionPublic,
-             responses={403: {"model": ErrorBody}, 409: {"model": ErrorBody}},
-             tags=["organiser"])
+             summary="Requeue a failed score (organiser)",
+             responses=errors(401, 403, 404, 409, 422), tags=["organiser"])
 def requeue_score(score_id: int, user: Organiser, session: SessionDep,
                   settings: SettingsDep) -> SubmissionPublic:
     """Requeue a failed or cancelled score as a new attempt."""
@@ -103,7 +105,8 @@ def requeue_score(score_id: int, user: Organiser, session: SessionDep,
     return _public(session, submissions.for_user(session, user, row.submission_id))
 
 
-@router.get("/me/quota", response_model=Quota)
+@router.get("/me/quota", response_model=Quota, summary="My quota on a track",
+            responses=errors(401, 422))
 def my_quota(user: CurrentUser, session: SessionDep, settings: SettingsDep,
              track: str = "point-detection") -> Quota:
     return Quota.model_validate(submissions.quota(session, settings, user, track))

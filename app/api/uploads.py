@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep
-from app.schemas import ErrorBody, SubmissionAccepted
+from app.api.docs import errors
+from app.schemas import SubmissionAccepted
 from app.services import upload_sessions
 from app.services.errors import InvalidSubmission, TooLarge
 
@@ -14,6 +15,9 @@ router = APIRouter(tags=["uploads"])
 
 
 class UploadCreate(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "benchmark": "human", "size": 1_200_000_000, "method": "my-descriptor",
+        "sha256": "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08", "publish": False}]})
     benchmark: str = Field(examples=["human"])
     size: int = Field(gt=0, examples=[1_200_000_000])
     sha256: str = Field(examples=["9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08"])
@@ -22,14 +26,15 @@ class UploadCreate(BaseModel):
 
 
 class UploadStatus(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"id": "u_5f3c9e", "size": 1_200_000_000, "offset": 8_388_608}]})
     id: str
     size: int
     offset: int = Field(description="bytes committed so far; send the next chunk from here")
 
 
 @router.post("/uploads", status_code=201, response_model=UploadStatus,
-             responses={404: {"model": ErrorBody}, 413: {"model": ErrorBody},
-                        429: {"model": ErrorBody}})
+             summary="Start a resumable upload", responses=errors(401, 404, 413, 422, 429))
 def start_upload(body: UploadCreate, user: CurrentUser, session: SessionDep,
                  settings: SettingsDep) -> UploadStatus:
     row = upload_sessions.start(session, settings, user, body.benchmark, body.size,
@@ -39,7 +44,11 @@ def start_upload(body: UploadCreate, user: CurrentUser, session: SessionDep,
 
 
 @router.put("/uploads/{upload_id}", response_model=UploadStatus,
-            responses={400: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+            summary="Send one chunk (Content-Range)",
+            openapi_extra={"requestBody": {"required": True, "content": {
+                "application/octet-stream": {"schema": {"type": "string",
+                                                        "format": "binary"}}}}},
+            responses=errors(400, 401, 404, 409, 413, 422))
 async def put_chunk(upload_id: str, request: Request, user: CurrentUser, session: SessionDep,
                     settings: SettingsDep) -> UploadStatus:
     """One chunk, ``Content-Range: bytes START-END/SIZE``; START may not pass the offset."""
@@ -55,15 +64,17 @@ async def put_chunk(upload_id: str, request: Request, user: CurrentUser, session
     return UploadStatus(id=row.id, size=row.size, offset=offset)
 
 
-@router.head("/uploads/{upload_id}", responses={404: {"model": ErrorBody}})
+@router.head("/uploads/{upload_id}", summary="Read the committed offset",
+             response_class=Response, responses={200: {"description": "Upload-Offset and Upload-Length headers"},
+                        **errors(401, 404, 422)})
 def upload_offset(upload_id: str, user: CurrentUser, session: SessionDep) -> Response:
     row = upload_sessions.get(session, user, upload_id)
     return Response(headers={"Upload-Offset": str(row.offset), "Upload-Length": str(row.size)})
 
 
 @router.post("/uploads/{upload_id}/complete", status_code=202, response_model=SubmissionAccepted,
-             responses={409: {"model": ErrorBody}, 413: {"model": ErrorBody},
-                        422: {"model": ErrorBody}, 429: {"model": ErrorBody}})
+             summary="Finish an upload (verify, validate, queue)",
+             responses=errors(401, 404, 409, 413, 422, 429))
 def complete_upload(upload_id: str, user: CurrentUser, session: SessionDep,
                     settings: SettingsDep, storage: StorageDep) -> SubmissionAccepted:
     """Verify the sha256, then answer exactly like ``POST /submissions``."""
