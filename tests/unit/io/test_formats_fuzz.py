@@ -95,3 +95,48 @@ def test_random_corruptions_never_raise(tmp_path_factory, track, ops, as_bytes_d
     if not bundle.errors:
         for pts in bundle.points.values():
             assert pts.dtype == np.int64 and (pts >= 0).all()
+
+
+def _valid_single_file(kind: str) -> bytes:
+    """A valid .npz (point-description) or a dense-description zip, as bytes."""
+    buf = io.BytesIO()
+    if kind == "npz":
+        np.savez(buf, manifest=np.asarray(json.dumps({"track": "point-description",
+                                                      "method": "m", "index_base": 0})),
+                 **{"m.null.0/points": np.arange(0, 30, 3), "m.null.0/descriptors":
+                    np.ones((10, 3)), "m.holes.1/points": np.arange(0, 25, 4),
+                    "m.holes.1/descriptors": np.ones((7, 3))})
+    else:
+        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            z.writestr("manifest.json", json.dumps({"track": "dense-description",
+                                                    "method": "m", "index_base": 0}))
+            for sid, n in (("m.null.0", 30), ("m.holes.1", 25)):
+                b = io.BytesIO()
+                np.save(b, np.ones((n, 3)))
+                z.writestr(f"{sid}.desc.npy", b.getvalue())
+    return buf.getvalue()
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                   HealthCheck.function_scoped_fixture])
+@given(kind=st.sampled_from(["npz", "dense-zip"]),
+       damage=st.lists(st.tuples(st.floats(0, 1), st.binary(min_size=1, max_size=6)),
+                       min_size=1, max_size=4),
+       cut=st.one_of(st.none(), st.floats(0, 1)))
+def test_random_damage_of_npz_and_dense_never_raises(tmp_path_factory, kind, damage,
+                                                     cut) -> None:
+    raw = bytearray(_valid_single_file(kind))
+    for where, payload in damage:
+        i = int(where * (len(raw) - 1))
+        raw[i:i + len(payload)] = payload
+    if cut is not None:
+        raw = raw[: int(cut * len(raw))]
+    path = tmp_path_factory.mktemp("fuzz") / ("s.npz" if kind == "npz" else "s.zip")
+    path.write_bytes(bytes(raw))
+    bundle = read_bundle(path, MAN)  # must not raise
+    for p in bundle.problems:
+        assert p.code and p.message and p.severity in {"error", "warning"}
+        assert p.file is not None
+    if not bundle.errors:
+        for sid in bundle.descriptors:
+            assert bundle.descriptors[sid].ndim == 2
