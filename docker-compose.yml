@@ -1,7 +1,8 @@
 # Production-shaped deployment: Postgres, Redis, the API and N workers plus one beat (reaper).
 #   docker compose up --build --scale worker=3
 #   docker compose run --rm api featbench benchmark add /data/human    # register a benchmark
-# Storage is a shared volume (FEATBENCH_STORAGE_URL); S3 is not implemented yet (docs/service.md).
+# Storage is MinIO (s3://featbench/prod); one root credential here: for ground-truth isolation
+# give the api its own MinIO user under the bucket policy in docs/service.md.
 x-featbench: &featbench
   build: .
   image: featbench:latest
@@ -9,15 +10,19 @@ x-featbench: &featbench
     FEATBENCH_HOME: /var/featbench
     FEATBENCH_DATABASE_URL: postgresql+psycopg://featbench:featbench@postgres:5432/featbench
     FEATBENCH_BROKER_URL: redis://redis:6379/0
-    FEATBENCH_STORAGE_URL: /srv/storage
+    FEATBENCH_STORAGE_URL: s3://featbench/prod
+    FEATBENCH_STORAGE_ENDPOINT: http://minio:9000
+    FEATBENCH_STORAGE_REGION: us-east-1
+    FEATBENCH_S3_ACCESS_KEY_ID: featbench
+    FEATBENCH_S3_SECRET_ACCESS_KEY: featbench-secret
     FEATBENCH_EMBEDDED_WORKER: "0"
     FEATBENCH_BUILD_DEFAULT_BENCHMARK: "0"
   volumes:
-    - storage:/srv/storage
     - ./data:/data:ro
   depends_on:
     postgres: {condition: service_healthy}
     redis: {condition: service_healthy}
+    minio-bucket: {condition: service_completed_successfully}
 
 services:
   postgres:
@@ -29,6 +34,16 @@ services:
     image: redis:7
     command: ["redis-server", "--appendonly", "yes"]
     healthcheck: {test: ["CMD", "redis-cli", "ping"], interval: 5s, retries: 10}
+  minio:
+    image: minio/minio
+    command: ["server", "/data"]
+    environment: {MINIO_ROOT_USER: featbench, MINIO_ROOT_PASSWORD: featbench-secret}
+    volumes: [objects:/data]
+    healthcheck: {test: ["CMD", "mc", "ready", "local"], interval: 5s, retries: 10}
+  minio-bucket:  # one-shot: the bucket, private, with stale multipart uploads expired
+    image: minio/mc
+    depends_on: {minio: {condition: service_healthy}}
+    entrypoint: ["/bin/sh", "-c", "mc alias set m http://minio:9000 featbench featbench-secret && mc mb --ignore-existing m/featbench && mc anonymous set none m/featbench"]
   api:
     <<: *featbench
     command: ["featbench", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker"]
@@ -44,4 +59,4 @@ services:
 
 volumes:
   pgdata:
-  storage:
+  objects:
