@@ -411,13 +411,38 @@ def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
 
 def _open_source(path: Path, limits: Limits, problems: list[Problem]) -> _Source:
     """The reader of a bundle: zip or directory, or a single ``.npz`` / ``.h5`` file."""
-    suffix = path.suffix.lower()
-    if path.is_file() and suffix in (".npz", ".h5", ".hdf5"):
+    kind = _sniff(path)
+    if kind is not None:
         from evaluation.io import single_file
 
-        cls = single_file.NpzSource if suffix == ".npz" else single_file.H5Source
+        cls = single_file.NpzSource if kind == "npz" else single_file.H5Source
         return cls(path, limits, problems)
     return _Source(path, limits, problems)
+
+
+def _sniff(path: Path) -> str | None:
+    """"npz" or "h5" for single-file forms, by name or by content (uploads are staged
+    under any name); ``None`` for zip bundles and directories."""
+    if not path.is_file():
+        return None
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return "npz"
+    if suffix in (".h5", ".hdf5"):
+        return "h5"
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+        if head == b"\x89HDF\r\n\x1a\n":
+            return "h5"
+        if head[:2] == b"PK":
+            with zipfile.ZipFile(path) as z:
+                names = set(z.namelist())
+            if "manifest.npy" in names and MANIFEST_NAME not in names:
+                return "npz"
+    except Exception:  # noqa: BLE001 - not readable as either: the zip reader reports it
+        return None
+    return None
 
 
 def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,

@@ -229,3 +229,14 @@ def test_unknown_track(tmp_path: Path, form: str) -> None:
     b = read_bundle(p, MAN)
     assert [(e.code, e.file) for e in b.errors] == [
         ("UNKNOWN_TRACK", "manifest" if form in ("npz", "h5") else "manifest.json")]
+
+
+@pytest.mark.parametrize("single", ["npz", "h5"])
+def test_single_files_are_recognised_by_content(tmp_path: Path, single: str) -> None:
+    """Uploads are staged under any name: a .npz or .h5 renamed .zip reads the same."""
+    p = build(single, tmp_path, "point-detection", points={"m.null.0": [1, 11],
+                                                           "m.noise.1": [2]})
+    staged = p.rename(tmp_path / "staged.zip")
+    b = read_bundle(staged, MAN)
+    assert b.points["m.noise.1"].tolist() == [2]
+    assert located(b) == {("INDEX_OUT_OF_RANGE", "error", "m.null.0", "m.null.0/points", 2)}
