@@ -159,6 +159,7 @@ class _Source:
         self.problems = problems
         self._zip: zipfile.ZipFile | None = None
         self.names: list[str] = []
+        self.rejected: set[str] = set()
         self._total = 0
         if path.is_dir():
             for p in sorted(path.iterdir()):
@@ -178,6 +179,11 @@ class _Source:
 
     def _bad(self, code: str, file: str, message: str) -> None:
         self.problems.append(Problem(code, message, file=file))
+        self.rejected.add(file)
+
+    def was_rejected(self, name: str) -> bool:
+        """Whether a file absent from ``names`` was refused (already reported), not missing."""
+        return self.display(name) in {self.display(r) for r in self.rejected}
 
     def _check_zip(self) -> None:
         assert self._zip is not None
@@ -351,6 +357,8 @@ def _parse_index_lines(text: str, file: str, shape_id: str, n_vertices: int, bas
 
 def _read_manifest(src: _Source, problems: list[Problem]) -> dict[str, Any] | None:
     if MANIFEST_NAME not in src.names:
+        if src.was_rejected(MANIFEST_NAME):
+            return None
         problems.append(Problem("MISSING_MANIFEST", f"the bundle has no {MANIFEST_NAME} "
                                 '(e.g. {"track": "point-detection", "method": "my-method", '
                                 '"index_base": 0})', file=MANIFEST_NAME))
@@ -482,6 +490,8 @@ def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
     rows: dict[str, tuple[int, IndexArray | None]] = {}
     for fname, entry in expected.items():
         if fname not in src.names:
+            if src.was_rejected(fname):  # refused by the safety checks, already reported
+                continue
             problems.append(Problem("MISSING_SHAPE", f"no {suffix} file for shape {entry.id}",
                                     shape_id=entry.id, file=fname))
             continue
@@ -562,6 +572,8 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
     for entry in manifest.shapes:
         have = [ext for ext in (D.NPY, D.TXT, D.CSV) if f"{entry.id}{ext}" in src.names]
         if not have:
+            if any(src.was_rejected(f"{entry.id}{ext}") for ext in (D.NPY, D.TXT, D.CSV)):
+                continue
             problems.append(Problem("MISSING_DESCRIPTOR", f"no {D.NPY} (or {D.TXT}) file for "
                                     f"shape {entry.id}", shape_id=entry.id,
                                     file=f"{entry.id}{D.NPY}"))

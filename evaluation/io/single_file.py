@@ -63,6 +63,7 @@ class _ArraySource(_Source):
         self._zip = None
         self._total = 0
         self.names = []
+        self.rejected = set()
         self._files: dict[str, str] = {}  # bundle file name -> key
         keys = self._open()
         if keys is None:

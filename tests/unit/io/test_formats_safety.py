@@ -50,9 +50,9 @@ def test_zip_symlink_member(tmp_path: Path) -> None:
     link = zipfile.ZipInfo("m.null.0.pts")
     link.external_attr = (stat.S_IFLNK | 0o777) << 16
     p = zip_of(tmp_path / "s.zip", [(link, b"/etc/passwd"), ("m.noise.1.pts", b"1")])
-    got = located(read_bundle(p, MAN))
-    assert ("UNSAFE_MEMBER", "error", None, "m.null.0.pts", None) in got
-    assert ("MISSING_SHAPE", "error", "m.null.0", "m.null.0.pts", None) in got
+    # one problem per cause: the refused member is not also reported missing
+    assert located(read_bundle(p, MAN)) == {("UNSAFE_MEMBER", "error", None, "m.null.0.pts",
+                                             None)}
 
 
 def test_directory_symlink(tmp_path: Path) -> None:
@@ -177,8 +177,8 @@ def test_dense_limits_are_configurable(tmp_path: Path) -> None:
                      descriptors={"m.null.0": np.zeros((10, 20)), "m.noise.1": np.zeros((8, 20))})
     assert read_bundle(p, MAN).errors == []
     small = Limits(max_entry_bytes=1000, max_dense_entry_bytes=1500)
-    assert ("MEMBER_TOO_LARGE", "error", None, "m.null.0.desc.npy", None) in located(
-        read_bundle(p, MAN, limits=small))
+    assert located(read_bundle(p, MAN, limits=small)) == {
+        ("MEMBER_TOO_LARGE", "error", None, "m.null.0.desc.npy", None)}
     total = Limits(max_total_bytes=1000, max_dense_total_bytes=2500)
     assert located(read_bundle(p, MAN, limits=total)) == {
         ("BUNDLE_TOO_LARGE", "error", None, "m.noise.1.desc.npy", None)}
@@ -267,7 +267,7 @@ def test_h5_links_and_bad_dtypes(tmp_path: Path) -> None:
     got = located(read_bundle(p, MAN))
     assert ("UNSAFE_MEMBER", "error", None, "m.null.0/points", None) in got
     assert ("UNSAFE_MEMBER", "error", None, "ext", None) in got
-    assert ("MISSING_SHAPE", "error", "m.null.0", "m.null.0/points", None) in got
+    assert not any(g[0] == "MISSING_SHAPE" for g in got)
 
 
 def test_h5_dense_streamed_and_limits(tmp_path: Path, monkeypatch) -> None:
