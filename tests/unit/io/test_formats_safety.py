@@ -284,3 +284,16 @@ def test_h5_dense_streamed_and_limits(tmp_path: Path, monkeypatch) -> None:
     small = Limits(max_entry_bytes=64, max_dense_entry_bytes=150)
     assert ("MEMBER_TOO_LARGE", "error", "m.null.0", "m.null.0/descriptors", None) in located(
         read_bundle(p, MAN, limits=small))
+
+
+def test_h5_compressed_bomb_refused_before_reading(tmp_path: Path) -> None:
+    h5py = pytest.importorskip("h5py")
+    p = tmp_path / "s.h5"
+    with h5py.File(p, "w") as f:
+        f.attrs["manifest"] = json.dumps(PTS)  # the manifest as a root attribute
+        f.create_dataset("m.null.0/points", data=np.zeros(2**22, dtype=np.int64),
+                         compression="gzip", chunks=(2**16,))  # 32 MiB in a few KB
+        f["m.noise.1/points"] = np.array([1])
+    assert p.stat().st_size < 2**20
+    got = located(read_bundle(p, MAN, limits=Limits(max_entry_bytes=2**20)))
+    assert got == {("MEMBER_TOO_LARGE", "error", "m.null.0", "m.null.0/points", None)}
