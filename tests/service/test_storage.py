@@ -212,3 +212,17 @@ def test_service_end_to_end_on_s3(tmp_path: Path, sqlite_url: str, tiny_bench: P
             assert row is not None and row.state == State.scored and row.kappa == 100.0
     finally:
         ctx.close()
+
+
+def test_s3_credentials_from_the_standard_aws_variables(
+        s3_settings: dict[str, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without FEATBENCH_S3_*, boto3's chain applies (here AWS_ACCESS_KEY_ID & co.)."""
+    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "testing")
+    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "testing")
+    monkeypatch.setenv("AWS_DEFAULT_REGION", "us-east-1")
+    fields = {k: v for k, v in s3_settings.items() if not k.startswith(("s3_", "storage_region"))}
+    st = make_storage(Settings(home=tmp_path, **fields))  # type: ignore[arg-type]
+    assert isinstance(st, S3Storage)
+    assert st.client.meta.region_name == "us-east-1"
+    st.put("public", "x", io.BytesIO(b"x"))
+    assert st.exists("public", "x")
