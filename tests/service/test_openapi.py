@@ -51,6 +51,8 @@ def test_every_operation_is_documented(spec: dict[str, Any]) -> None:
             problems.append(f"{where}: no success response")
         for c in ok:
             media = responses[c].get("content", {}).get("application/json")
+            if media is not None and not _resolve(spec, media.get("schema", {})):
+                problems.append(f"{where}: {c} has no response model")
             if media is not None and not _has_example(spec, media):
                 problems.append(f"{where}: {c} has no example")
         errs = [c for c in responses if c[0] in "45"]
