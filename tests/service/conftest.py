@@ -53,7 +53,7 @@ def _pg_base() -> str | None:
 def pg_base() -> str:
     url = _pg_base()
     if url is None:
-        pytest.skip("PostgreSQL is not reachable on 127.0.0.1:5432 (./dev test starts it)")
+        pytest.fail("PostgreSQL is not reachable on 127.0.0.1:5432: run ./dev test, which starts it")
     return url
 
 

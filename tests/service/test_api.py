@@ -296,7 +296,7 @@ def test_redis_counter_is_shared() -> None:
     try:
         redis.Redis(host="127.0.0.1", socket_connect_timeout=2).ping()
     except redis.RedisError:
-        pytest.skip("Redis is not reachable on 127.0.0.1:6379 (./dev test starts it)")
+        pytest.fail("Redis is not reachable on 127.0.0.1:6379: run ./dev test, which starts it")
     a = RedisCounter("redis://127.0.0.1:6379/0", prefix)
     b = RedisCounter("redis://127.0.0.1:6379/0", prefix)
     try:

@@ -104,7 +104,7 @@ def live(request: pytest.FixtureRequest, tmp_path: Path, registered_for) -> Iter
                                     heartbeat_s=0.5, retry_backoff_s=0.2)
     else:
         if not _redis_up():
-            pytest.skip("Redis is not reachable on 127.0.0.1:6379 (./dev test starts it)")
+            pytest.fail("Redis is not reachable on 127.0.0.1:6379: run ./dev test, which starts it")
         settings = service_settings(tmp_path, request.getfixturevalue("pg_url"),
                                     heartbeat_s=0.5, retry_backoff_s=0.2,
                                     broker_url="redis://127.0.0.1:6379/0",
