@@ -211,7 +211,6 @@ def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | 
     per_shape: list[dict[str, Any]] = []
     nulls: list[dict[str, Any]] = []
     total = sum(1 for s in man.shapes if not s.is_null)
-    done = 0
     for null_id in man.null_ids:
         solver = _solver(benchmark, null_id, solvers)
         feats = bundle.points[null_id]
@@ -226,14 +225,15 @@ def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | 
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),
                       "coverage": null.coverage(man.rho),
                       "ball_entries": null.balls.nnz})
-        for entry in man.transformed_of(null_id):
+        def record(entry: ShapeEntry, null: Any = null) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = point_repeatability(null, bundle.points[entry.id], corr,
                                       bundle.n_duplicates.get(entry.id, 0))
-            per_shape.append({**_shape_info(entry), **rec})
-            done += 1
-            if progress:
-                progress("shape", shape_id=entry.id, done=done, total=total)
+            return {**_shape_info(entry), **rec}
+
+        # per-shape records are cheap (~25 ms); the costly balls above already used n_jobs
+        per_shape += _map_entries(record, man.transformed_of(null_id), 1, progress,
+                                  len(per_shape), total)
     return per_shape, nulls
 
 
@@ -244,29 +244,37 @@ def _score_regions(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress |
     per_shape: list[dict[str, Any]] = []
     nulls: list[dict[str, Any]] = []
     total = sum(1 for s in man.shapes if not s.is_null)
-    done = 0
     for null_id in man.null_ids:
-        null_shape = benchmark.load_shape(null_id)
-        null = NullRegions.build(bundle.regions[null_id], null_shape.vertex_areas)
+        null, factory = _null_regions(benchmark, bundle, null_id, solvers)
         nulls.append({"shape": null_id, "n_null_regions": null.n_regions,
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),
                       "covered_area": null.covered_area_fraction})
-        cache: dict[str, GeodesicSolver] = solvers if solvers is not None else {}
 
-        def factory(nid: str = null_id, cache: dict[str, GeodesicSolver] = cache
-                    ) -> GeodesicSolver:
-            return _solver(benchmark, nid, cache)
-
-        for entry in man.transformed_of(null_id):
+        def record(entry: ShapeEntry, null: Any = null, factory: Any = factory
+                   ) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = region_repeatability(null, bundle.regions[entry.id], corr,
                                        man.region_overlap, solver=factory,
                                        n_duplicates=bundle.n_duplicates.get(entry.id, 0))
-            per_shape.append({**_shape_info(entry), **rec})
-            done += 1
-            if progress:
-                progress("shape", shape_id=entry.id, done=done, total=total)
+            return {**_shape_info(entry), **rec}
+
+        per_shape += _map_entries(record, man.transformed_of(null_id), 1, progress,
+                                  len(per_shape), total)
     return per_shape, nulls
+
+
+def _null_regions(benchmark: BenchmarkDir, bundle: Bundle, null_id: str,
+                  solvers: dict[str, GeodesicSolver] | None,
+                  ) -> tuple[NullRegions, Callable[[], GeodesicSolver]]:
+    """The method's null regions and a lazy solver factory (needed off the fast path)."""
+    null_shape = benchmark.load_shape(null_id)
+    null = NullRegions.build(bundle.regions[null_id], null_shape.vertex_areas)
+    cache: dict[str, GeodesicSolver] = solvers if solvers is not None else {}
+
+    def factory() -> GeodesicSolver:
+        return _solver(benchmark, null_id, cache)
+
+    return null, factory
 
 
 def _description_summary(track: str, tables: dict[str, Any], per_shape: list[dict[str, Any]],
@@ -314,7 +322,6 @@ def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
     per_shape: list[dict[str, Any]] = []
     nulls: list[dict[str, Any]] = []
     total = sum(1 for s in man.shapes if not s.is_null)
-    done = 0
     for null_id in man.null_ids:
         solver = _solver(benchmark, null_id, solvers)
         feats = bundle.points[null_id]
@@ -348,8 +355,7 @@ def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
 
         null.balls.at_vertices(np.zeros(0, np.int64))  # build the by-vertex index once
         per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,
-                                  done, total)
-        done = len(per_shape)
+                                  len(per_shape), total)
     return per_shape, nulls
 
 
@@ -381,21 +387,15 @@ def _score_region_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
     per_shape: list[dict[str, Any]] = []
     nulls: list[dict[str, Any]] = []
     total = sum(1 for s in man.shapes if not s.is_null)
-    done = 0
     for null_id in man.null_ids:
-        null_shape = benchmark.load_shape(null_id)
-        null = NullRegions.build(bundle.regions[null_id], null_shape.vertex_areas)
+        null, factory = _null_regions(benchmark, bundle, null_id, solvers)
         g = _rows(bundle.descriptors[null_id], np.arange(null.n_regions), width)
         nulls.append({"shape": null_id, "n_null_regions": null.n_regions,
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),
                       "n_invalid": bundle.n_invalid_rows.get(null_id, 0)})
-        cache: dict[str, GeodesicSolver] = solvers if solvers is not None else {}
 
-        def factory(nid: str = null_id, cache: dict[str, GeodesicSolver] = cache
-                    ) -> GeodesicSolver:
-            return _solver(benchmark, nid, cache)
-
-        for entry in man.transformed_of(null_id):
+        def record(entry: ShapeEntry, null: Any = null, factory: Any = factory,
+                   g: np.ndarray = g) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             regs = bundle.regions[entry.id]
             coo, rows = _region_overlap_coo(null, regs, corr, factory)
@@ -407,10 +407,10 @@ def _score_region_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
             rec = score_descriptor_pairs(f, g, labels, benchmark=man.name, shape_id=entry.id)
             if len(regs) and not len(rows):
                 rec["flags"].insert(0, NO_CORR)
-            per_shape.append({**_shape_info(entry), **base, **rec})
-            done += 1
-            if progress:
-                progress("shape", shape_id=entry.id, done=done, total=total)
+            return {**_shape_info(entry), **base, **rec}
+
+        per_shape += _map_entries(record, man.transformed_of(null_id), 1, progress,
+                                  len(per_shape), total)
     return per_shape, nulls
 
 
@@ -422,7 +422,6 @@ def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | N
     per_shape: list[dict[str, Any]] = []
     nulls: list[dict[str, Any]] = []
     total = sum(1 for s in man.shapes if not s.is_null)
-    done = 0
     for null_id in man.null_ids:
         g = bundle.descriptors[null_id]
         nulls.append({"shape": null_id, "n_vertices": int(len(g)),
@@ -435,8 +434,7 @@ def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | N
             return {**_shape_info(entry), **rec}
 
         per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,
-                                  done, total)
-        done = len(per_shape)
+                                  len(per_shape), total)
     return per_shape, nulls
 
 
