@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from evaluation.errors import BenchmarkError, InvalidInput
+from evaluation.errors import BenchmarkError, InvalidInput, Problem
 from evaluation.geometry.geodesics import GeodesicSolver
 from evaluation.geometry.pairs import prepare_near_null
 from evaluation.io.benchmark import BenchmarkDir, ShapeEntry
@@ -40,7 +40,15 @@ from evaluation.metrics.repeatability import (
     prepare_null_points,
 )
 from evaluation.parallel import map_shapes
-from evaluation.protocol import PROTOCOL, overlap_grid, parse_protocol_id, rho_grid
+from evaluation.protocol import (
+    ACCEPTED_BENCHMARK_PROTOCOLS,
+    PROTOCOL,
+    PROTOCOL_V1,
+    PROTOCOL_VERSION,
+    overlap_grid,
+    parse_protocol_id,
+    rho_grid,
+)
 from evaluation.statistics import bootstrap_detection_table, bootstrap_mean_table
 from evaluation.tables import build_table
 from evaluation.version import EVALUATOR_VERSION
@@ -86,18 +94,32 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def check_protocol(benchmark: BenchmarkDir) -> None:
-    """Refuse a benchmark built for another protocol (results are never mixed)."""
+def check_protocol(benchmark: BenchmarkDir) -> list[str]:
+    """Refuse a benchmark built for an unknown protocol; return warnings for older ones.
+
+    A benchmark directory records the protocol it was built for.  This evaluator scores
+    directories of :data:`~evaluation.protocol.ACCEPTED_BENCHMARK_PROTOCOLS` and its results
+    always carry the current :data:`~evaluation.protocol.PROTOCOL` (results with different
+    protocol ids are never compared).  A featbench-1 directory gets a warning: its
+    transformed shapes share the null's coordinate frame, so methods that read raw
+    coordinates are not at chance on it.
+    """
     pid = benchmark.manifest.protocol
     try:
         parse_protocol_id(pid)
     except ValueError as exc:
         raise BenchmarkError(f"{benchmark.root}: {exc}") from exc
-    if pid != PROTOCOL:
+    if pid not in ACCEPTED_BENCHMARK_PROTOCOLS:
         raise BenchmarkError(
             f"{benchmark.root}: benchmark protocol {pid!r} differs from this evaluator's "
             f"{PROTOCOL!r}; results with different protocol ids are never compared"
         )
+    if pid == PROTOCOL_V1:
+        return [f"{benchmark.manifest.name}: built for featbench-1: the transformed shapes "
+                "share the null's coordinate frame (no random rigid motion), so "
+                "coordinate-based methods are not at chance; rebuild it for featbench-"
+                f"{PROTOCOL_VERSION}"]
+    return []
 
 
 def _shape_info(entry: ShapeEntry) -> dict[str, Any]:
@@ -146,7 +168,7 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
     """
     if bundle.errors:
         raise InvalidInput(bundle.errors)
-    check_protocol(benchmark)
+    protocol_warnings = check_protocol(benchmark)
     if not benchmark.has_ground_truth:
         raise BenchmarkError(f"{benchmark.root}: no groundtruth/ (this is a public bundle)")
     track = bundle.track
@@ -202,7 +224,9 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
                   "columns": tables[head]["columns"],
                   "row_order": tables[head]["row_order"]},
         "tables": tables, "summary": summary, "curves": curves, "ci": ci,
-        "warnings": [p.to_dict() for p in bundle.warnings],
+        "warnings": [p.to_dict() for p in bundle.warnings]
+        + [Problem("BENCHMARK_PROTOCOL", w, severity="warning").to_dict()
+           for w in protocol_warnings],
     }
     return _clean(result)
 

@@ -1,4 +1,4 @@
-"""Constants of the featbench-1 scoring protocol (``protocol.md``).
+"""Constants of the featbench-2 scoring protocol (``docs/evaluation.md``).
 
 Every result records :data:`PROTOCOL`; results with different ids are never compared.
 """
@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import math
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+
 
 #: Protocol options in the order of protocol.md section 8, with their defaults.
 DEFAULT_OPTIONS: dict[str, str] = {
@@ -18,11 +19,17 @@ DEFAULT_OPTIONS: dict[str, str] = {
     "roc": "macro",
     "mu": "exact|mc1e6",
     "geo": "mmp",
+    # featbench-2: strict 1:1 matches only null features that Y covers (bounded by 1)
+    "match": "covered",
+    # featbench-2: chance coverage over the covered part C of the null
+    "cov": "C",
+    # featbench-2: region overlap headline masked to C; the unmasked overlap is reported too
+    "ovl": "masked",
 }
 
 
 def protocol_id(**overrides: str) -> str:
-    """The protocol identifier, e.g. ``featbench-1:ball=closed,...,geo=mmp``.
+    """The protocol identifier, e.g. ``featbench-2:ball=closed,...,ovl=masked``.
 
     Parameters
     ----------
@@ -51,6 +58,15 @@ def parse_protocol_id(pid: str) -> dict[str, str]:
 
 
 PROTOCOL = protocol_id()
+
+#: The options featbench-1 had (the first seven of :data:`DEFAULT_OPTIONS`).
+_V1_OPTIONS = ("ball", "rep", "reg", "sym", "roc", "mu", "geo")
+#: The featbench-1 id: benchmark directories built for it are still scored (their
+#: transformed shapes have no random rigid motion; results carry :data:`PROTOCOL` and a
+#: warning).
+PROTOCOL_V1 = "featbench-1:" + ",".join(f"{k}={DEFAULT_OPTIONS[k]}" for k in _V1_OPTIONS)
+#: Benchmark protocol ids this evaluator scores.
+ACCEPTED_BENCHMARK_PROTOCOLS = (PROTOCOL, PROTOCOL_V1)
 
 #: Contract class ids, and the order of the rows of the paper's tables (topology last).
 CLASSES_ALL = (
