@@ -372,7 +372,8 @@ def _score_point_descriptors(benchmark: BenchmarkDir, bundle: Bundle,
         on_ball = (lambda d, t: progress("balls", done=d, total=t)) if progress else None
         null: Any
         if _POINT_LABELS_FROM_BALLS:  # the former path, kept for the equivalence test
-            null = prepare_null_points(solver, feats, man.rho, progress=on_ball, n_jobs=n_jobs)
+            null = prepare_null_points(solver, feats, man.rho, progress=on_ball, n_jobs=n_jobs,
+                                       matching="balls")
             n_near = len(null.balls.at_vertices(tg_all)[0])
         else:
             null = prepare_near_null(solver, feats, tg_all, man.rho, n_jobs=n_jobs,

@@ -266,6 +266,9 @@ def point_labels(null: NullPoints | NearNull, targets: npt.ArrayLike) -> PairLab
         q, j = null.near.at(tc)  # every pair with r_kj <= rho
         return PairLabels(len(tc), null.n_features, positive, q.astype(np.int64),
                           j.astype(np.int64))
+    if null.balls is None:
+        raise ValueError("point labels from NullPoints need its geodesic balls: prepare it "
+                         "with matching='balls'")
     delta = null.field.distance[tc]
     positive = np.where(delta <= null.rho, null.field.label[tc], -1).astype(np.int64)
     q, j, _ = null.balls.at_vertices(tc)  # every pair with r_kj <= rho

@@ -52,11 +52,12 @@ def valid_rows(a: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]:
 
 
 def seed_for(benchmark: str, shape_id: str, purpose: str) -> int:
-    """Seed of a shape's shared sample: SHA-256 of ``featbench-1|<benchmark>|<shape_id>|<purpose>``.
+    """Seed of a shape's shared sample: SHA-256 of ``featbench-<v>|<benchmark>|<id>|<purpose>``.
 
-    The 32-byte digest read as one big-endian unsigned integer is the seed given to
-    ``numpy.random.PCG64`` (through its ``SeedSequence``).  ``purpose`` is ``"mu"`` (the
-    mu sample, sections 4 and 5) or ``"neg"`` (the sampled negatives of section 4).
+    ``<v>`` is the protocol version.  The 32-byte digest read as one big-endian unsigned
+    integer is the seed given to ``numpy.random.PCG64`` (through its ``SeedSequence``).
+    ``purpose`` is ``"mu"`` (the mu sample, sections 4 and 5) or ``"neg"`` (the sampled
+    negatives of section 4).
     """
     text = f"featbench-{PROTOCOL_VERSION}|{benchmark}|{shape_id}|{purpose}"
     return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest(), "big")

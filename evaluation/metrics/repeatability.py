@@ -1,4 +1,4 @@
-"""Point detector repeatability (protocol.md section 2).
+"""Point detector repeatability (docs/evaluation.md, point detection).
 
 The null side -- the features F(X), their geodesic balls ``B_rho(x_j)`` and the truncated
 multi-source field ``D_F`` -- is computed once per null and submission
@@ -9,13 +9,16 @@ multi-source field ``D_F`` -- is computed once per null and submission
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from evaluation.geometry.geodesics import GeodesicBalls, GeodesicSolver, MultiSourceField
+from evaluation.geometry.windows import WindowMesh
 from evaluation.metrics.chance import coverage_at, kappa
+from evaluation.metrics.matching import greedy_one_to_one, grown_one_to_one
 from evaluation.protocol import rho_grid
 from evaluation.types import Correspondence, IndexArray, as_index_array
 
@@ -49,6 +52,13 @@ def dedupe(indices: object, name: str = "features") -> tuple[IndexArray, int]:
     return arr[keep], int(len(arr) - len(keep))
 
 
+#: Null feature sets with more than this fraction of the null's vertices use the grown
+#: strict 1:1 path (:func:`evaluation.metrics.matching.grown_one_to_one`) and one
+#: multi-source field instead of a geodesic ball per null feature.
+DENSE_FRACTION = 0.1
+MATCHING_PATHS = ("auto", "balls", "grown")
+
+
 @dataclass(frozen=True)
 class NullPoints:
     """Null-side geometry of one method's null features, shared by all its Y shapes.
@@ -58,31 +68,59 @@ class NullPoints:
     features : (m,) int64
         F(X), deduplicated, in submission order (``j`` indexes it).
     rho : float
-    balls : GeodesicBalls
-        ``B_rho(x_j)`` for every feature.
+    balls : GeodesicBalls or None
+        ``B_rho(x_j)`` for every feature (the ball path); ``None`` on the grown path.
     field : MultiSourceField
-        ``D_F`` truncated at rho, Voronoi label ``lambda`` (ties: lowest ``j``).
+        ``D_F`` truncated at rho, Voronoi label ``lambda`` (ties: lowest ``j`` on the ball
+        path; the solver's on the grown path, where labels are not used).
     vertex_areas : (V,) float64
         Null vertex areas a(x).
+    solver : GeodesicSolver or None
+        The null's solver (used by the grown path).
     """
 
     features: IndexArray
     rho: float
-    balls: GeodesicBalls
+    balls: GeodesicBalls | None
     field: MultiSourceField
     vertex_areas: npt.NDArray[np.float64]
+    solver: GeodesicSolver | None = None
 
     @property
     def n_features(self) -> int:
         return int(len(self.features))
 
-    def coverage(self, t: float) -> float:
-        """c(t): area fraction of the null within ``t <= rho`` of a feature."""
-        return coverage_at(self.field.distance, self.vertex_areas, t)
+    @property
+    def path(self) -> str:
+        """``"balls"`` or ``"grown"``: how the strict 1:1 matching is computed."""
+        return "balls" if self.balls is not None else "grown"
+
+    def coverage(self, t: float, covered: npt.NDArray[np.bool_] | None = None) -> float:
+        """c(t): area fraction of the covered part C within ``t <= rho`` of a feature.
+
+        Parameters
+        ----------
+        t : float
+            Radius, at most rho.
+        covered : (V,) bool, optional
+            The part C of the null that a transformed shape covers (protocol option
+            ``cov=C``); the whole null when omitted.
+        """
+        if covered is None:
+            return coverage_at(self.field.distance, self.vertex_areas, t)
+        return coverage_at(self.field.distance[covered], self.vertex_areas[covered], t)
+
+    @cached_property
+    def window_mesh(self) -> WindowMesh | None:
+        """The null's window-solver arrays (grown path), ``None`` where it cannot run."""
+        assert self.solver is not None
+        return WindowMesh.build(self.solver.shape.vertices, self.solver.faces,
+                                self.solver.shape.n_vertices)
 
 
 def prepare_null_points(solver: GeodesicSolver, features: object, rho: float,
-                        progress: Any = None, n_jobs: int = 1) -> NullPoints:
+                        progress: Any = None, n_jobs: int = 1,
+                        matching: str = "auto") -> NullPoints:
     """Compute the null side for a method's null features.
 
     Parameters
@@ -97,35 +135,26 @@ def prepare_null_points(solver: GeodesicSolver, features: object, rho: float,
         ``progress(done, total)`` while the balls are computed.
     n_jobs : int
         Processes for the ball computation (identical results for any value).
+    matching : {"auto", "balls", "grown"}
+        How the strict 1:1 matching will be computed: from a geodesic ball of every null
+        feature (``"balls"``), or from balls grown around the transformed features' images
+        (``"grown"``, bounded cost for dense sets); ``"auto"`` takes ``"grown"`` when the
+        features are more than :data:`DENSE_FRACTION` of the null's vertices.
     """
+    if matching not in MATCHING_PATHS:
+        raise ValueError(f"matching must be one of {MATCHING_PATHS}, got {matching!r}")
     feats = as_index_array(features, "null features", upper=solver.shape.n_vertices)
+    if matching == "auto":
+        dense = len(feats) > DENSE_FRACTION * solver.shape.n_vertices
+        matching = "grown" if dense else "balls"
+    if matching == "grown":
+        field = solver.multi_source(feats, max_distance=rho)
+        if callable(progress):
+            progress(1, 1)
+        return NullPoints(feats, float(rho), None, field, solver.shape.vertex_areas, solver)
     balls = solver.balls(feats, rho, progress=progress, n_jobs=n_jobs)
-    return NullPoints(feats, float(rho), balls, balls.field(), solver.shape.vertex_areas)
-
-
-def greedy_one_to_one(y_ids: IndexArray, x_ids: IndexArray,
-                      distance: npt.NDArray[np.float64]) -> int:
-    """Size of the greedy matching over edges sorted by (distance, y, x).
-
-    Parameters
-    ----------
-    y_ids, x_ids : (k,) int64
-        Edge end points (any integer labels).
-    distance : (k,) float64
-        Edge lengths.
-    """
-    if not len(distance):
-        return 0
-    order = np.lexsort((x_ids, y_ids, distance))
-    used_y: set[int] = set()
-    used_x: set[int] = set()
-    for e in order:
-        y, x = int(y_ids[e]), int(x_ids[e])
-        if y in used_y or x in used_x:
-            continue
-        used_y.add(y)
-        used_x.add(x)
-    return len(used_y)
+    return NullPoints(feats, float(rho), balls, balls.field(), solver.shape.vertex_areas,
+                      solver)
 
 
 def point_repeatability(null: NullPoints, y_features: object, corr: Correspondence,
@@ -153,11 +182,12 @@ def point_repeatability(null: NullPoints, y_features: object, corr: Corresponden
     """
     fy = as_index_array(y_features, "features of Y", upper=corr.n_y)
     grid = rho_grid(null.rho)
-    cov = null.coverage(null.rho)
+    covered = corr.covered
+    cov = null.coverage(null.rho, covered)
     rec: dict[str, Any] = {
         "n_features": int(len(fy)), "n_null_features": null.n_features,
         "n_duplicates": int(n_duplicates), "coverage": cov,
-        "coverage_curve": [null.coverage(t) for t in grid], "flags": [],
+        "coverage_curve": [null.coverage(t, covered) for t in grid], "flags": [],
     }
     targets = corr.y_to_x[fy]
     with_gt = targets >= 0
@@ -185,10 +215,18 @@ def point_repeatability(null: NullPoints, y_features: object, corr: Corresponden
     rec["curve"] = [float(np.count_nonzero(delta <= t)) / n_c for t in grid]
     rec["auc"] = float(np.sum(1.0 - np.minimum(delta, rho) / rho) / n_c)
     rec["kappa"] = kappa(rep, cov)
-    # strict 1:1: greedy matching over edges d(c(y), x_j) <= rho, sorted by (d, y, x)
-    q, j, d = null.balls.at_vertices(tc)
-    n_match = greedy_one_to_one(fc[q], null.features[j], d)
-    in_c = int(np.count_nonzero(corr.covered[null.features]))
+    # strict 1:1: greedy matching over edges d(c(y), x_j) <= rho, sorted by (d, y, x), to
+    # null features inside C only (match=covered): then n_match <= min(n_c, |F(X) & C|)
+    cand = covered[null.features]
+    if null.balls is not None:
+        q, j, d = null.balls.at_vertices(tc)
+        inside = cand[j]
+        n_match = greedy_one_to_one(fc[q[inside]], null.features[j[inside]], d[inside])
+    else:
+        assert null.solver is not None
+        n_match = grown_one_to_one(null.solver, null.window_mesh, null.features, cand, fc, tc,
+                                   null.rho)
+    in_c = int(np.count_nonzero(cand))
     den = min(n_c, in_c)
     rec["n_matched_1to1"] = int(n_match)
     rec["repeatability_1to1"] = n_match / den if den > 0 else 0.0

@@ -9,6 +9,7 @@ import pytest
 
 from evaluation.metrics.dense import MU_SAMPLED, dense_distance, sample_mu_pairs
 from evaluation.metrics.distances import seed_for
+from evaluation.protocol import PROTOCOL_VERSION
 from evaluation.types import make_correspondence
 from tests.conftest import grid_mesh
 
@@ -92,7 +93,8 @@ def test_mu_sample_is_shared_and_documented(null) -> None:
     # the documented recipe, step by step
     import hashlib
 
-    digest = hashlib.sha256(b"featbench-1|bench|bench.noise.2|mu").digest()
+    text = f"featbench-{PROTOCOL_VERSION}|bench|bench.noise.2|mu"
+    digest = hashlib.sha256(text.encode()).digest()
     assert seed_for("bench", "bench.noise.2", "mu") == int.from_bytes(digest, "big")
     rng = np.random.Generator(np.random.PCG64(int.from_bytes(digest, "big")))
     i = rng.integers(0, null.n_vertices, size=5000, dtype=np.int64)

@@ -29,7 +29,7 @@ def plane():
     g = grid_mesh(31, spacing=1.0)  # 30 x 30 units
     solver = GeodesicSolver(g)
     fx = np.random.default_rng(7).choice(g.n_vertices, 120, replace=False)
-    return g, prepare_null_points(solver, fx, 2.0)
+    return g, prepare_null_points(solver, fx, 2.0, matching="balls")
 
 
 def brute_force(f: np.ndarray, g: np.ndarray, labels: PairLabels):

@@ -80,7 +80,7 @@ def test_point_labels_equal_per_shape(bench: Path, tmp_path: Path) -> None:
     for e in shapes:
         tc = b.load_ground_truth(e.id).y_to_x[bundle.points[e.id]]
         tcs.append(tc[tc >= 0])
-    balls = prepare_null_points(solver, feats, rho)
+    balls = prepare_null_points(solver, feats, rho, matching="balls")
     near = prepare_near_null(solver, feats, np.concatenate(tcs), rho, n_jobs=2)
     for tc in tcs:
         a, c = point_labels(balls, tc), point_labels(near, tc)

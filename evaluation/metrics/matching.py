@@ -1,0 +1,220 @@
+"""The strict 1:1 matching of point detection: greedy over (distance, y, x), two exact paths.
+
+The strict 1:1 variant of repeatability matches each feature ``y`` of Y (through its null
+image ``c(y)``) with at most one null feature ``x_j`` and each null feature with at most one
+``y``: the greedy matching over the edges ``d(c(y), x_j) <= rho``, taken in increasing
+``(distance, y, x)`` order (``y`` and ``x`` the vertex ids), where only null features inside
+the part C of the null that Y covers are candidates (protocol option ``match=covered``).
+
+Two paths compute the same matching:
+
+* :func:`greedy_one_to_one` over a given edge list, the edges coming from the geodesic
+  balls of every null feature (one ball per feature, computed once per submission).  Right
+  for sparse feature sets; for a dense one (every vertex) the balls are the whole cost.
+* :func:`grown_one_to_one`, for dense null feature sets: the balls grow from the targets
+  ``c(y)`` instead, in rounds of increasing radius ``r_1 < r_2 < ... < r_K = rho``.  Round
+  ``k`` takes, for every still unmatched ``y``, the edges to still free null features with
+  ``d <= r_k`` and runs the greedy over them in ``(d, y, x)`` order.  This is the global
+  greedy exactly: an edge of an unmatched ``y`` seen in an earlier round was refused there
+  because its ``x`` was taken (so it is not offered again), an edge to an ``x`` taken before
+  the round would be refused by the global greedy too, and edges of ``y`` already matched
+  are refused by both; what remains are the edges with ``r_{k-1} < d <= r_k``, in order.  Before the wide rounds, targets with no free covered feature within
+  rho (one truncated multi-source run from the free features) are dropped: the free set only
+  shrinks, so they can never match.  When the null features are dense most targets are
+  matched at distance 0 in the first round, so the cost is a few tiny balls per target
+  instead of a rho-ball per null feature.
+
+The balls of the grown path come from the compiled window solver
+(:mod:`evaluation.geometry.windows`), which agrees with the reference solver to ~1e-14
+relative; edges within ``RTOL * rho`` of rho are re-decided by the reference solver, so the
+decision ``d <= rho`` is the reference solver's.  Values can differ from the ball path only
+where two edges tie to the last bits (a tie broken by ``(y, x)`` on one path and by a 1e-14
+difference on the other); ``tests/unit/metrics/test_matching.py`` checks equality on random
+and on dense sets.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from evaluation.types import IndexArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from evaluation.geometry.geodesics import GeodesicSolver
+    from evaluation.geometry.windows import WindowMesh
+
+#: Radii of the grown path's rounds, as fractions of rho (the last is rho itself).
+ROUND_FRACTIONS = (1 / 64, 1 / 16, 1 / 4, 1 / 2, 1.0)
+#: Rounds at or above this fraction of rho first drop targets with no free feature in reach.
+PRUNE_FROM = 1 / 4
+#: Edges within this relative margin of a round radius are decided by the reference solver.
+RTOL = 1e-9
+
+
+def greedy_one_to_one(y_ids: IndexArray, x_ids: IndexArray,
+                      distance: npt.NDArray[np.float64]) -> int:
+    """Size of the greedy matching over edges sorted by (distance, y, x).
+
+    Parameters
+    ----------
+    y_ids, x_ids : (k,) int64
+        Edge end points (any integer labels).
+    distance : (k,) float64
+        Edge lengths.
+    """
+    return len(_greedy(y_ids, x_ids, distance)[0])
+
+
+def _greedy(y_ids: IndexArray, x_ids: IndexArray, distance: npt.NDArray[np.float64],
+            ) -> tuple[list[int], list[int]]:
+    """The accepted edges' ``(y, x)`` in acceptance order."""
+    if not len(distance):
+        return [], []
+    order = np.lexsort((x_ids, y_ids, distance))
+    used_y: set[int] = set()
+    used_x: set[int] = set()
+    acc_y: list[int] = []
+    acc_x: list[int] = []
+    for y, x in zip(y_ids[order].tolist(), x_ids[order].tolist(), strict=True):
+        if y in used_y or x in used_x:
+            continue
+        used_y.add(y)
+        used_x.add(x)
+        acc_y.append(y)
+        acc_x.append(x)
+    return acc_y, acc_x
+
+
+def _balls_at(solver: GeodesicSolver, wm: WindowMesh | None, sources: IndexArray,
+              radius: float) -> tuple[IndexArray, IndexArray, npt.NDArray[np.float64]]:
+    """(source position, vertex, distance) of every vertex within ``radius`` of each source.
+
+    The window solver's rows where it runs, the reference solver's otherwise.  A little
+    past ``radius`` (``RTOL``) so that the caller can arbitrate the band.
+    """
+    reach = radius * (1 + RTOL)
+    pos_l: list[IndexArray] = []
+    vert_l: list[IndexArray] = []
+    dist_l: list[npt.NDArray[np.float64]] = []
+    todo = np.arange(len(sources), dtype=np.int64)
+    if wm is not None and len(sources):
+        indptr, verts, dist, failed = wm.balls(sources, reach)
+        rows = np.repeat(np.arange(len(sources), dtype=np.int64), np.diff(indptr))
+        ok = ~failed[rows]
+        pos_l.append(rows[ok])
+        vert_l.append(verts[ok])
+        dist_l.append(dist[ok])
+        todo = np.flatnonzero(failed)
+    for i in todo.tolist():  # no window mesh, or an abandoned run: the reference solver
+        f = solver.multi_source(sources[i:i + 1], max_distance=reach)
+        v = np.flatnonzero(np.isfinite(f.distance))
+        pos_l.append(np.full(len(v), i, dtype=np.int64))
+        vert_l.append(v)
+        dist_l.append(f.distance[v])
+    if not pos_l:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return np.concatenate(pos_l), np.concatenate(vert_l), np.concatenate(dist_l)
+
+
+def _arbitrate(solver: GeodesicSolver, sources: IndexArray, pos: IndexArray,
+               verts: IndexArray, dist: npt.NDArray[np.float64], radius: float,
+               ) -> npt.NDArray[np.float64]:
+    """Distances with the band ``|d - radius| <= RTOL radius`` recomputed by the reference."""
+    band = np.flatnonzero(np.abs(dist - radius) <= RTOL * radius)
+    if not len(band):
+        return dist
+    out = dist.copy()
+    for p in np.unique(pos[band]).tolist():
+        sel = band[pos[band] == p]
+        f = solver.multi_source(sources[p:p + 1], max_distance=radius)
+        out[sel] = f.distance[verts[sel]]  # +inf beyond radius
+    return out
+
+
+def grown_one_to_one(solver: GeodesicSolver, window_mesh: WindowMesh | None,
+                     features: IndexArray, candidate: npt.NDArray[np.bool_],
+                     y_ids: IndexArray, targets: IndexArray, rho: float) -> int:
+    """Size of the strict 1:1 greedy matching, balls grown from the targets.
+
+    Parameters
+    ----------
+    solver : GeodesicSolver
+        Exact solver of the null.
+    window_mesh : WindowMesh or None
+        The null's window-solver arrays (``None``: reference solver only).
+    features : (m,) int64
+        Null feature vertices F(X), distinct.
+    candidate : (m,) bool
+        Which features may be matched (those inside the covered part C).
+    y_ids : (n,) int64
+        Feature vertices of Y with ground truth (distinct).
+    targets : (n,) int64
+        Their null images ``c(y)``.
+    rho : float
+        Matching radius (closed).
+
+    Returns
+    -------
+    int
+        The number of matched pairs, equal to :func:`greedy_one_to_one` over every edge
+        ``d(c(y), x_j) <= rho`` with ``candidate[j]``.
+    """
+    n_v = solver.shape.n_vertices
+    feats = np.asarray(features, dtype=np.int64)
+    slot = np.full(n_v, -1, dtype=np.int64)  # vertex -> feature position (candidates only)
+    cand = np.flatnonzero(candidate)
+    slot[feats[cand]] = cand
+    free = np.zeros(len(feats), dtype=bool)
+    free[cand] = True
+    y = np.asarray(y_ids, dtype=np.int64)
+    t = np.asarray(targets, dtype=np.int64)
+    active = np.ones(len(y), dtype=bool)
+    n_match = 0
+    for frac in ROUND_FRACTIONS:
+        r = rho * frac
+        if not active.any() or not free.any():
+            break
+        uniq = np.unique(t[active])
+        if frac >= PRUNE_FROM:  # drop targets with no free candidate within rho
+            f = solver.multi_source(feats[free], max_distance=rho * (1 + RTOL))
+            reach = f.distance[uniq] <= rho * (1 + RTOL)
+            gone = np.isin(t, uniq[~reach]) & active
+            active[gone] = False
+            uniq = uniq[reach]
+            if not len(uniq):
+                break
+        pos, verts, dist = _balls_at(solver, window_mesh, uniq, r)
+        j = slot[verts]
+        keep = j >= 0
+        pos, verts, dist, j = pos[keep], verts[keep], dist[keep], j[keep]
+        keep = free[j]
+        pos, verts, dist, j = pos[keep], verts[keep], dist[keep], j[keep]
+        if frac == 1.0:  # the decision d <= rho is the reference solver's
+            dist = _arbitrate(solver, uniq, pos, verts, dist, r)
+        # no "d > previous radius" filter: an edge an active y saw in an earlier round went
+        # to a feature that is taken now (else y would be matched), so `free` drops it
+        keep = dist <= r
+        pos, verts, dist, j = pos[keep], verts[keep], dist[keep], j[keep]
+        # edges of every active y whose target is uniq[pos]
+        ay = np.flatnonzero(active)
+        at = t[ay]
+        order = np.argsort(at, kind="stable")
+        at_sorted = at[order]
+        start = np.searchsorted(at_sorted, uniq[pos], side="left")
+        stop = np.searchsorted(at_sorted, uniq[pos], side="right")
+        cnt = stop - start
+        e_edge = np.repeat(np.arange(len(pos), dtype=np.int64), cnt)
+        offs = np.arange(int(cnt.sum()), dtype=np.int64) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        e_y = ay[order[np.repeat(start, cnt) + offs]]
+        acc_y, acc_x = _greedy(y[e_y], feats[j[e_edge]], dist[e_edge])
+        if acc_y:
+            n_match += len(acc_y)
+            # positions of the accepted y (y ids are distinct) and of their features
+            sorter = np.argsort(y)
+            ypos = sorter[np.searchsorted(y, np.asarray(acc_y), sorter=sorter)]
+            active[ypos] = False
+            free[slot[np.asarray(acc_x, dtype=np.int64)]] = False
+    return n_match
