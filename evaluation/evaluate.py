@@ -261,7 +261,8 @@ def _score_points(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | 
         nulls.append({"shape": null_id, "n_null_features": null.n_features,
                       "n_duplicates": bundle.n_duplicates.get(null_id, 0),
                       "coverage": null.coverage(man.rho),
-                      "ball_entries": null.balls.nnz})
+                      "matching": null.path,
+                      "ball_entries": null.balls.nnz if null.balls is not None else 0})
         def record(entry: ShapeEntry, null: Any = null) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = point_repeatability(null, bundle.points[entry.id], corr,
