@@ -64,7 +64,8 @@ _POINT_LABELS_FROM_BALLS = False
 TABLE_KEYS = {
     "point-detection": {"repeatability": 100.0, "kappa": 100.0, "repeatability_1to1": 100.0,
                         "auc": 100.0, "coverage": 100.0},
-    "region-detection": {"repeatability": 100.0, "repeatability_1to1": 100.0, "auc": 100.0},
+    "region-detection": {"repeatability": 100.0, "repeatability_1to1": 100.0, "auc": 100.0,
+                         "repeatability_unmasked": 100.0, "auc_unmasked": 100.0},
     "point-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
     "region-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
     "dense-description": {"mean_distance": 1.0},

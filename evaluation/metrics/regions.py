@@ -231,7 +231,10 @@ def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: C
         ``repeatability`` (rep_R at the threshold), ``curve`` (over overlap 0..1 step 0.05),
         ``auc`` (mean best overlap), ``repeatability_1to1``, ``best_overlap`` per counted
         region, the counts ``n_regions``, ``n_with_gt``, ``n_null_regions``,
-        ``n_repeatable``, ``n_matched_1to1``, ``n_duplicates`` and ``flags``.
+        ``n_repeatable``, ``n_matched_1to1``, ``n_duplicates`` and ``flags``; and each of
+        the scores again with the suffix ``_unmasked``: the paper's overlap, whose null
+        region keeps its whole area ``a(X_m)`` (the part Y does not cover included), where
+        the headline masks it to ``a(X_m & C)`` (protocol option ``ovl=masked``).
     """
     regs = [as_index_array(r, f"region {i} of Y", upper=corr.n_y) for i, r in enumerate(y_regions)]
     grid = overlap_grid()
@@ -243,23 +246,49 @@ def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: C
     n_c = int(counted.sum())
     rec["n_with_gt"] = n_c
     if not regs or (n_c > 0 and null.n_regions == 0):
-        rec.update(repeatability=0.0, curve=[0.0] * len(grid), auc=0.0, n_repeatable=0,
-                   repeatability_1to1=0.0, n_matched_1to1=0, best_overlap=[])
+        _fill(rec, 0.0, len(grid))
         rec["flags"].append(EMPTY if not regs else NULL_EMPTY)
         return rec
     if n_c == 0:
-        rec.update(repeatability=nan, curve=[nan] * len(grid), auc=nan, n_repeatable=0,
-                   repeatability_1to1=nan, n_matched_1to1=0, best_overlap=[])
+        _fill(rec, nan, len(grid))
         rec["flags"].append(NO_CORR)
         return rec
     inter, w_area, x_area = overlaps(w, null, corr.covered)
     coo = inter.tocoo()
+    in_c = int(np.count_nonzero(np.asarray(null.indicator @ corr.covered.astype(float)) > 0))
+    masked = _scores(coo, w_area, x_area, counted, overlap_threshold, in_c, len(regs))
+    rec.update(masked)
+    # the paper's unmasked overlap: the null region's whole area, removed part included
+    unmasked = _scores(coo, w_area, null.indicator @ null.vertex_areas, counted,
+                       overlap_threshold, in_c, len(regs))
+    rec.update({f"{k}_unmasked": v for k, v in unmasked.items()})
+    return rec
+
+
+def _fill(rec: dict[str, Any], value: float, n_grid: int) -> None:
+    """The scores of an edge case (empty or no ground truth), masked and unmasked alike."""
+    for suffix in ("", "_unmasked"):
+        rec.update({f"repeatability{suffix}": value, f"curve{suffix}": [value] * n_grid,
+                    f"auc{suffix}": value, f"n_repeatable{suffix}": 0,
+                    f"repeatability_1to1{suffix}": value, f"n_matched_1to1{suffix}": 0,
+                    f"best_overlap{suffix}": []})
+
+
+def _scores(coo: sp.coo_matrix, w_area: npt.NDArray[np.float64],
+            x_area: npt.NDArray[np.float64], counted: npt.NDArray[np.bool_],
+            overlap_threshold: float, in_c: int, n_regions: int) -> dict[str, Any]:
+    """Best overlaps, repeatability, curve, AUC and the 1:1 variant from ``I`` and the areas.
+
+    ``x_area`` is ``a(X_m & C)`` (masked overlap, the headline) or ``a(X_m)`` (unmasked).
+    """
+    grid = overlap_grid()
+    n_c = int(counted.sum())
     den = w_area[coo.row] + x_area[coo.col] - coo.data
     o = np.divide(coo.data, den, out=np.zeros_like(coo.data), where=den > 0)
     # I and the two area sums are accumulated in different orders, so an exact overlap of 1
     # (w_l equal to chi_m on C) can come out a few ulps short; snap those to 1.
     o[(den > 0) & (den - coo.data <= OVERLAP_SNAP * den)] = 1.0
-    best = np.zeros(len(regs))
+    best = np.zeros(n_regions)
     if len(o):  # best overlap per region (ties: lowest m)
         order = np.lexsort((coo.col, -o, coo.row))
         r_sorted = coo.row[order]
@@ -268,11 +297,13 @@ def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: C
         best[r_sorted[first]] = o[order][first]
     b = best[counted]
     n_rep = int(np.count_nonzero(b >= overlap_threshold))
-    rec.update(
-        repeatability=n_rep / n_c, n_repeatable=n_rep, auc=float(b.mean()),
-        curve=[float(np.count_nonzero(b >= t)) / n_c for t in grid], best_overlap=b.tolist(),
-    )
-    # 1:1: greedy by decreasing overlap over pairs with O >= threshold, ties (l, m)
+    out: dict[str, Any] = {
+        "repeatability": n_rep / n_c, "n_repeatable": n_rep, "auc": float(b.mean()),
+        "curve": [float(np.count_nonzero(b >= t)) / n_c for t in grid],
+        "best_overlap": b.tolist(),
+    }
+    # 1:1: greedy by decreasing overlap over pairs with O >= threshold, ties (l, m); a
+    # matched null region overlaps a counted region inside C, so it meets C (bounded by 1)
     keep = (o >= overlap_threshold) & counted[coo.row]
     ls, ms, os_ = coo.row[keep], coo.col[keep], o[keep]
     order = np.lexsort((ms, ls, -os_))
@@ -283,8 +314,7 @@ def region_repeatability(null: NullRegions, y_regions: Sequence[object], corr: C
         if lv not in used_l and mv not in used_m:
             used_l.add(lv)
             used_m.add(mv)
-    in_c = int(np.count_nonzero(np.asarray(null.indicator @ corr.covered.astype(float)) > 0))
     den11 = min(n_c, in_c)
-    rec["n_matched_1to1"] = len(used_l)
-    rec["repeatability_1to1"] = len(used_l) / den11 if den11 > 0 else 0.0
-    return rec
+    out["n_matched_1to1"] = len(used_l)
+    out["repeatability_1to1"] = len(used_l) / den11 if den11 > 0 else 0.0
+    return out

@@ -141,6 +141,32 @@ def test_mask_ignores_what_y_lacks() -> None:
     rec = region_repeatability(NullRegions.build([xm], g.vertex_areas),
                                [np.arange(len(keep))], corr, 0.7)
     assert rec["best_overlap"][0] == pytest.approx(1.0, abs=1e-15)
+    # the paper's unmasked overlap keeps the null region's whole area: a(C) / a(X)
+    frac = g.vertex_areas[keep].sum() / g.vertex_areas.sum()
+    assert rec["best_overlap_unmasked"][0] == pytest.approx(frac, rel=1e-12)
+    assert rec["repeatability"] == 1.0
+    assert frac == pytest.approx(0.7)  # columns 2..5 of 0..5, lumped areas: 3.5 / 5
+    rec3 = region_repeatability(NullRegions.build([xm], g.vertex_areas), [np.arange(len(keep))],
+                                corr, 0.75)
+    assert rec3["repeatability"] == 1.0 and rec3["repeatability_unmasked"] == 0.0
+    assert rec["auc_unmasked"] == pytest.approx(frac, rel=1e-12)
+
+
+def test_unmasked_equals_masked_when_y_covers_the_null(g, rng) -> None:
+    n = g.n_vertices
+    perm = rng.permutation(n)
+    regions = [rng.choice(n, 12, replace=False) for _ in range(5)]
+    null = NullRegions.build(regions, g.vertex_areas)
+    rec = region_repeatability(null, [np.argsort(perm)[r] for r in regions[:3]],
+                               ident(n, perm), 0.7)
+    for key in ("repeatability", "auc", "repeatability_1to1", "best_overlap", "curve"):
+        assert rec[f"{key}_unmasked"] == rec[key]
+
+
+def test_unmasked_edge_cases_carry_both_keys(g) -> None:
+    null = NullRegions.build([np.arange(5)], g.vertex_areas)
+    rec = region_repeatability(null, [], ident(g.n_vertices), 0.7)
+    assert rec["repeatability"] == 0.0 and rec["repeatability_unmasked"] == 0.0
 
 
 def test_best_null_region_and_threshold(g) -> None:
