@@ -11,7 +11,7 @@ import pytest
 from app.cli import main
 from evaluation.io.benchmark import BenchmarkDir
 from evaluation.io.formats import write_bundle
-from evaluation.protocol import PROTOCOL
+from evaluation.protocol import PROTOCOL, PROTOCOL_V1
 from tests.conftest import grid_mesh, identity_spec, subset_spec
 
 
@@ -136,6 +136,23 @@ def test_benchmark_with_another_protocol_is_refused(bench: Path, tmp_path: Path)
     sub = write_bundle(tmp_path / "s.zip", "point-detection", "x",
                        points={s.id: [0] for s in b.manifest.shapes})
     assert run("evaluate", "--benchmark", bench, sub) == 1
+
+
+def test_featbench1_benchmark_is_scored_under_the_current_protocol_with_a_warning(
+        bench: Path, tmp_path: Path) -> None:
+    """A benchmark built for featbench-1 (no rigid motion) is rescored, and says so."""
+    m = json.loads((bench / "benchmark.json").read_text())
+    m["protocol"] = PROTOCOL_V1
+    (bench / "benchmark.json").write_text(json.dumps(m))
+    b = BenchmarkDir(bench)
+    sub = write_bundle(tmp_path / "s.zip", "point-detection", "x",
+                       points={s.id: [0, 1] for s in b.manifest.shapes})
+    out = tmp_path / "r.json"
+    assert run("evaluate", "--benchmark", bench, sub, "--out", out, "--table", "none") == 0
+    res = json.loads(out.read_text())
+    assert res["protocol"] == PROTOCOL and PROTOCOL.startswith("featbench-2:")
+    [w] = [w for w in res["warnings"] if w["code"] == "BENCHMARK_PROTOCOL"]
+    assert "featbench-1" in w["message"] and w["severity"] == "warning"
 
 
 def test_broken_null_mesh_is_an_organiser_error(bench: Path, tmp_path: Path, capsys) -> None:
