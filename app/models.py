@@ -116,7 +116,7 @@ class Benchmark(Base):
     name: Mapped[str] = mapped_column(String(100), index=True)
     version: Mapped[int] = mapped_column(Integer, default=1)
     benchmark_hash: Mapped[str] = mapped_column(String(64), index=True)
-    protocol: Mapped[str] = mapped_column(String(100))
+    protocol: Mapped[str] = mapped_column(String(400))
     #: The public manifest (what validation reads; no seed, no per-shape params).
     manifest: Mapped[dict[str, Any]] = mapped_column(JSON)
     #: Storage prefixes: ``public`` namespace (manifest + shapes), ``private`` (ground truth).
@@ -179,7 +179,7 @@ class Score(Base):
     state: Mapped[str] = mapped_column(String(20), default=State.queued, index=True)
     attempt: Mapped[int] = mapped_column(Integer, default=1)
     evaluator_version: Mapped[str] = mapped_column(String(100))
-    protocol: Mapped[str] = mapped_column(String(100))
+    protocol: Mapped[str] = mapped_column(String(400))
     benchmark_hash: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     enqueued_at: Mapped[datetime | None] = mapped_column(default=None)

@@ -249,7 +249,7 @@ def test_board_ranks_sorts_and_exports(client, make_submission) -> None:  # type
     assert csv_lines[1].startswith(f"1,oracle_a,False,100.0,100.0,{rows[0]['n_points']},"
                                    "100.0,100.0,")
     tex = client.get(url, params={"format": "latex"}).text.splitlines()
-    assert tex[0].startswith("% featbench board: tiny v1, point-detection; protocol featbench-1")
+    assert tex[0].startswith("% featbench board: tiny v1, point-detection; protocol featbench-2")
     assert tex[1:4] == [r"\begin{tabular}{rlrrrrr}", r"\toprule",
                         r"Rank & Method & Headline & $\kappa$ & \#points & holes & noise \\"]
     assert tex[5] == (r"1 & oracle\_a & 100.00 & 100.00 & " f"{rows[0]['n_points']:.1f}"
