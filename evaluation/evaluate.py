@@ -27,6 +27,7 @@ from evaluation.metrics.descriptors import (
     region_labels,
     score_descriptor_pairs,
 )
+from evaluation.metrics.ranges import range_violations
 from evaluation.metrics.regions import (
     NullRegions,
     overlaps,
@@ -229,7 +230,11 @@ def evaluate(benchmark: BenchmarkDir, bundle: Bundle, *,
         + [Problem("BENCHMARK_PROTOCOL", w, severity="warning").to_dict()
            for w in protocol_warnings],
     }
-    return _clean(result)
+    result = _clean(result)
+    # a value out of its range is an evaluator bug: never silent (the suite asserts none)
+    result["warnings"] += [Problem("OUT_OF_RANGE", v, severity="warning").to_dict()
+                           for v in range_violations(result)[:50]]
+    return result
 
 
 def _solver(benchmark: BenchmarkDir, null_id: str,

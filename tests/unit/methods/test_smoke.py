@@ -15,6 +15,7 @@ from app.cli import main
 from evaluation import datasets
 from evaluation.methods import registry
 from evaluation.methods.runner import run_baseline
+from evaluation.metrics.ranges import range_violations
 from tests.unit.methods.conftest import K_TEST, bumpy_sphere
 
 CLASSES = ("isometry", "noise", "holes", "scaling", "sampling")
@@ -53,3 +54,4 @@ def test_every_tier1_baseline_validates_and_scores_every_class(name: str, smoke:
     for cls in CLASSES:
         value = rows[cls]["<=2"]
         assert value is not None and math.isfinite(value), (name, cls)
+    assert range_violations(result) == []  # every rate, curve point and table cell in range

@@ -154,3 +154,19 @@ def test_every_rate_stays_in_its_range(seed, n, frac_x, frac_y, frac_keep, kind,
     # a matched y is repeatable; each covered null feature is matched at most once
     assert rec["n_matched_1to1"] <= min(rec["n_repeatable"],
                                         int(np.count_nonzero(corr.covered[null.features])))
+
+
+def test_range_check_finds_what_is_out_of_range() -> None:
+    from evaluation.metrics.ranges import range_violations
+
+    good = {"per_shape": [{"shape": "a", "repeatability": 1.0, "kappa": -3.0,
+                           "curve": [0.0, 1.0], "repeatability_1to1": None}],
+            "tables": {"repeatability_1to1": {"rows": {"view": {"<=5": 100.0}},
+                                              "average": {"<=5": 99.0}}}}
+    assert range_violations(good) == []
+    bad = {"per_shape": [{"shape": "human.view.4", "repeatability_1to1": 173 / 155,
+                          "kappa": 1.5, "best_overlap": [0.2, 1.2]}],
+           "tables": {"repeatability_1to1": {"rows": {"view": {"<=5": 103.11}},
+                                             "average": {}}}}
+    found = range_violations(bad)
+    assert len(found) == 4 and any("103.11" in f for f in found)
