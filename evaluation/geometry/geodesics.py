@@ -40,6 +40,8 @@ TRUNCATION_SLACK = 1e-9
 #: A truncated run uses a fresh solver on its local patch when the patch has fewer faces than
 #: this fraction of the mesh, else the cached whole-mesh solver (whose per-run cost is O(V)).
 PATCH_FRACTION = 0.25
+#: Above this many sources the patch is found by one nearest-source query per face.
+PATCH_QUERY_SOURCES = 256
 
 
 class NonManifoldMeshError(ValueError):
@@ -331,22 +333,36 @@ class GeodesicSolver:
         """(F', 3) int64 the faces the solver uses (degenerate and duplicate faces removed)."""
         return self._faces
 
-    def patch_faces(self, sources: IndexArray, radius: float) -> IndexArray:
-        """Indices into :attr:`faces` of the local patch of ``sources`` for ``radius``."""
+    def patch_faces(self, sources: IndexArray, radius: float,
+                    by_face: bool | None = None) -> IndexArray:
+        """Indices into :attr:`faces` of the local patch of ``sources`` for ``radius``.
+
+        ``by_face`` chooses how candidates are found (same result either way): ball
+        queries around each source, or one nearest-source query per face (the default
+        above :data:`PATCH_QUERY_SOURCES` sources).
+        """
         if self._centroid_tree is None:
             self._centroid_tree = cKDTree(self._centroids)
         pts = self.shape.vertices[sources]
         reach = radius * (1 + TRUNCATION_SLACK) + self._max_face_radius
-        hits = self._centroid_tree.query_ball_point(pts, reach, return_sorted=False)
-        cand = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
+        src_tree = cKDTree(pts)
+        if by_face is None:
+            by_face = len(pts) > PATCH_QUERY_SOURCES
+        if not by_face:
+            hits = self._centroid_tree.query_ball_point(pts, reach, return_sorted=False)
+            cand = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
+        else:  # many sources: one nearest-source query per face, O(F) memory (the ball
+            # lists of a flood of sources would hold every face thousands of times)
+            near, _ = src_tree.query(self._centroids, distance_upper_bound=reach * (1 + 1e-9))
+            cand = np.flatnonzero(np.isfinite(near))
         if not len(cand):
             return cand
         r = radius * (1 + TRUNCATION_SLACK)
-        dist, _ = cKDTree(pts).query(self._centroids[cand])
+        dist, _ = src_tree.query(self._centroids[cand])
         meets_ball = dist <= r + self._face_radius[cand]
         # also the whole 1-ring of every vertex inside a ball, so that the vertices a short
         # path can pass through have complete rings (no artificial bowties near sources)
-        corner_d, _ = cKDTree(pts).query(self.shape.vertices[self._faces[cand]].reshape(-1, 3))
+        corner_d, _ = src_tree.query(self.shape.vertices[self._faces[cand]].reshape(-1, 3))
         has_inner_corner = (corner_d.reshape(-1, 3) <= r).any(axis=1)
         return cand[meets_ball | has_inner_corner]
 

@@ -230,3 +230,18 @@ def test_patches_equal_whole_mesh_on_michael0(monkeypatch: pytest.MonkeyPatch) -
     np.testing.assert_array_equal(patch.indptr, whole.indptr)
     np.testing.assert_array_equal(patch.vertices, whole.vertices)
     np.testing.assert_allclose(patch.distances, whole.distances, rtol=1e-12, atol=1e-12)
+
+
+def test_patch_is_the_same_by_source_balls_and_by_face_queries() -> None:
+    """The by-face candidate search (used for many sources) finds the same patch."""
+    g = grid_mesh(41, spacing=0.5)
+    r = np.random.default_rng(4)
+    v = g.vertices.copy()
+    v[:, 2] = 0.3 * np.sin(v[:, 0]) * np.cos(v[:, 1])
+    solver = GeodesicSolver(type(g)(v, g.faces))
+    for n, radius in ((1, 1.0), (30, 0.7), (400, 0.3), (1681, 0.1)):
+        src = r.choice(g.n_vertices, n, replace=False)
+        a = solver.patch_faces(src, radius, by_face=False)
+        b = solver.patch_faces(src, radius, by_face=True)
+        np.testing.assert_array_equal(a, b)
+        assert len(a) > 0
