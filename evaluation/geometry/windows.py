@@ -244,8 +244,13 @@ class WindowMesh:
         limit = _limit(len(self.faces))
         status = np.zeros(m, dtype=np.int64)
         stats = np.zeros((m, 3), dtype=np.int64)
-        rows_v: list[IndexArray] = [np.zeros(0, np.int64)] * m
-        rows_d: list[npt.NDArray[np.float64]] = [np.zeros(0)] * m
+        # rows are gathered without a Python step per source: each compiled call's output
+        # is kept as one chunk, and row i is chunk_of[i][row_start[i]:row_start[i]+row_len[i]]
+        chunks_v: list[IndexArray] = []
+        chunks_d: list[npt.NDArray[np.float64]] = []
+        chunk_base = [0]
+        row_start = np.zeros(m, dtype=np.int64)  # global offset into the concatenated chunks
+        row_len = np.zeros(m, dtype=np.int64)
         out_cap = max(1 << 16, min(n, 1 << 22))
         out_v = np.empty(out_cap, dtype=np.int64)
         out_d = np.empty(out_cap)
@@ -276,6 +281,15 @@ class WindowMesh:
                             work["pendf"], out_v, out_d, ip, st, sts)
             return n_done, ip, st, sts
 
+        def keep_chunk(rows: IndexArray, ip: IndexArray) -> None:
+            """Store the output of the sources ``rows`` (``ip``: their offsets)."""
+            total = int(ip[len(rows)])
+            chunks_v.append(out_v[:total].copy())
+            chunks_d.append(out_d[:total].copy())
+            row_start[rows] = chunk_base[-1] + ip[:len(rows)]
+            row_len[rows] = np.diff(ip[:len(rows) + 1])
+            chunk_base.append(chunk_base[-1] + total)
+
         pos = 0
         first_caps = self._caps
         while pos < m:
@@ -285,9 +299,7 @@ class WindowMesh:
                 out_v = np.empty(out_cap, dtype=np.int64)
                 out_d = np.empty(out_cap)
                 continue
-            for i in range(n_done):
-                rows_v[pos + i] = out_v[ip[i]:ip[i + 1]].copy()
-                rows_d[pos + i] = out_d[ip[i]:ip[i + 1]].copy()
+            keep_chunk(np.arange(pos, pos + n_done), ip)
             status[pos:pos + n_done] = st[:n_done]
             stats[pos:pos + n_done] = sts[:n_done]
             pos += n_done
@@ -307,12 +319,17 @@ class WindowMesh:
                     out_d = np.empty(out_cap)
                 n_done, ip, st, sts = call(src[i:i + 1], self._caps[0], self._caps[1])
                 status[i], stats[i] = st[0], sts[0]
-                rows_v[i] = out_v[ip[0]:ip[1]].copy()
-                rows_d[i] = out_d[ip[0]:ip[1]].copy()
+                keep_chunk(np.array([i]), ip)
+        row_len[status == 1] = 0  # abandoned: no row (as documented)
         indptr = np.zeros(m + 1, dtype=np.int64)
-        np.cumsum([len(r) for r in rows_v], out=indptr[1:])
-        return (indptr, np.concatenate(rows_v) if m else np.zeros(0, np.int64),
-                np.concatenate(rows_d) if m else np.zeros(0), status, stats)
+        np.cumsum(row_len, out=indptr[1:])
+        if not m:
+            return indptr, np.zeros(0, np.int64), np.zeros(0), status, stats
+        all_v = np.concatenate(chunks_v) if chunks_v else np.zeros(0, np.int64)
+        all_d = np.concatenate(chunks_d) if chunks_d else np.zeros(0)
+        offs = np.arange(int(indptr[-1]), dtype=np.int64) - np.repeat(indptr[:-1], row_len)
+        take = np.repeat(row_start, row_len) + offs
+        return indptr, all_v[take], all_d[take], status, stats
 
 
 # --------------------------------------------------------------------------- compiled core

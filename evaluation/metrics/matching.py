@@ -18,11 +18,11 @@ Two paths compute the same matching:
   greedy exactly: an edge of an unmatched ``y`` seen in an earlier round was refused there
   because its ``x`` was taken (so it is not offered again), an edge to an ``x`` taken before
   the round would be refused by the global greedy too, and edges of ``y`` already matched
-  are refused by both; what remains are the edges with ``r_{k-1} < d <= r_k``, in order.  Before the wide rounds, targets with no free covered feature within
-  rho (one truncated multi-source run from the free features) are dropped: the free set only
-  shrinks, so they can never match.  When the null features are dense most targets are
-  matched at distance 0 in the first round, so the cost is a few tiny balls per target
-  instead of a rho-ball per null feature.
+  are refused by both; what remains are the edges with ``r_{k-1} < d <= r_k``, in order.
+  Two things keep it cheap.  The distance-0 edges (a target that is itself a free null
+  feature) come first in the global order and need no ball; in a flood they match nearly
+  every target.  And a round computes balls only for targets with a free feature within
+  ``r_k`` in space (a k-d tree query): the geodesic distance is at least the Euclidean one.
 
 The balls of the grown path come from the compiled window solver
 (:mod:`evaluation.geometry.windows`), which agrees with the reference solver to ~1e-14
@@ -37,8 +37,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numba as nb
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial import cKDTree
 
 from evaluation.types import IndexArray
 
@@ -48,8 +50,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: Radii of the grown path's rounds, as fractions of rho (the last is rho itself).
 ROUND_FRACTIONS = (1 / 64, 1 / 16, 1 / 4, 1 / 2, 1.0)
-#: Rounds at or above this fraction of rho first drop targets with no free feature in reach.
-PRUNE_FROM = 1 / 4
 #: Edges within this relative margin of a round radius are decided by the reference solver.
 RTOL = 1e-9
 
@@ -69,23 +69,33 @@ def greedy_one_to_one(y_ids: IndexArray, x_ids: IndexArray,
 
 
 def _greedy(y_ids: IndexArray, x_ids: IndexArray, distance: npt.NDArray[np.float64],
-            ) -> tuple[list[int], list[int]]:
+            ) -> tuple[IndexArray, IndexArray]:
     """The accepted edges' ``(y, x)`` in acceptance order."""
     if not len(distance):
-        return [], []
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     order = np.lexsort((x_ids, y_ids, distance))
-    used_y: set[int] = set()
-    used_x: set[int] = set()
-    acc_y: list[int] = []
-    acc_x: list[int] = []
-    for y, x in zip(y_ids[order].tolist(), x_ids[order].tolist(), strict=True):
-        if y in used_y or x in used_x:
+    ys, xs = y_ids[order], x_ids[order]
+    # compact labels (any integers) so the compiled loop can use flag arrays
+    uy, cy = np.unique(ys, return_inverse=True)
+    ux, cx = np.unique(xs, return_inverse=True)
+    take = _accept(cy.astype(np.int64), cx.astype(np.int64), len(uy), len(ux))
+    return ys[take], xs[take]
+
+
+@nb.njit(cache=True, nogil=True)
+def _accept(cy, cx, n_y, n_x):  # type: ignore[no-untyped-def]
+    """Greedy over edges already in order: take an edge when both ends are free."""
+    used_y = np.zeros(n_y, dtype=np.bool_)
+    used_x = np.zeros(n_x, dtype=np.bool_)
+    take = np.zeros(len(cy), dtype=np.bool_)
+    for e in range(len(cy)):
+        a, b = cy[e], cx[e]
+        if used_y[a] or used_x[b]:
             continue
-        used_y.add(y)
-        used_x.add(x)
-        acc_y.append(y)
-        acc_x.append(x)
-    return acc_y, acc_x
+        used_y[a] = True
+        used_x[b] = True
+        take[e] = True
+    return take
 
 
 def _balls_at(solver: GeodesicSolver, wm: WindowMesh | None, sources: IndexArray,
@@ -172,20 +182,35 @@ def grown_one_to_one(solver: GeodesicSolver, window_mesh: WindowMesh | None,
     y = np.asarray(y_ids, dtype=np.int64)
     t = np.asarray(targets, dtype=np.int64)
     active = np.ones(len(y), dtype=bool)
+    pos_of_y = np.argsort(y)
     n_match = 0
+
+    def accept(e_y: IndexArray, e_j: IndexArray, e_d: npt.NDArray[np.float64]) -> int:
+        acc_y, acc_x = _greedy(y[e_y], feats[e_j], e_d)
+        if len(acc_y):
+            active[pos_of_y[np.searchsorted(y, acc_y, sorter=pos_of_y)]] = False
+            free[slot[acc_x]] = False
+        return len(acc_y)
+
+    if window_mesh is not None:
+        # distance-0 edges: a target that is itself a free candidate (no other vertex is at
+        # distance 0 on a mesh whose edges all have positive length, which the window
+        # solver requires); these are the first edges of the global order
+        zero = np.flatnonzero(slot[t] >= 0)
+        n_match += accept(zero, slot[t[zero]], np.zeros(len(zero)))
+    pts = solver.shape.vertices
     for frac in ROUND_FRACTIONS:
         r = rho * frac
         if not active.any() or not free.any():
             break
         uniq = np.unique(t[active])
-        if frac >= PRUNE_FROM:  # drop targets with no free candidate within rho
-            f = solver.multi_source(feats[free], max_distance=rho * (1 + RTOL))
-            reach = f.distance[uniq] <= rho * (1 + RTOL)
-            gone = np.isin(t, uniq[~reach]) & active
-            active[gone] = False
-            uniq = uniq[reach]
-            if not len(uniq):
-                break
+        # a free candidate within r geodesically is within r in space: targets with none
+        # offer no edge this round (the free set only shrinks, so none later below r)
+        near, _ = cKDTree(pts[feats[free]]).query(pts[uniq],
+                                                  distance_upper_bound=r * (1 + 2 * RTOL))
+        uniq = uniq[np.isfinite(near)]
+        if not len(uniq):
+            continue
         pos, verts, dist = _balls_at(solver, window_mesh, uniq, r)
         j = slot[verts]
         keep = j >= 0
@@ -197,7 +222,7 @@ def grown_one_to_one(solver: GeodesicSolver, window_mesh: WindowMesh | None,
         # no "d > previous radius" filter: an edge an active y saw in an earlier round went
         # to a feature that is taken now (else y would be matched), so `free` drops it
         keep = dist <= r
-        pos, verts, dist, j = pos[keep], verts[keep], dist[keep], j[keep]
+        pos, dist, j = pos[keep], dist[keep], j[keep]
         # edges of every active y whose target is uniq[pos]
         ay = np.flatnonzero(active)
         at = t[ay]
@@ -209,12 +234,5 @@ def grown_one_to_one(solver: GeodesicSolver, window_mesh: WindowMesh | None,
         e_edge = np.repeat(np.arange(len(pos), dtype=np.int64), cnt)
         offs = np.arange(int(cnt.sum()), dtype=np.int64) - np.repeat(np.cumsum(cnt) - cnt, cnt)
         e_y = ay[order[np.repeat(start, cnt) + offs]]
-        acc_y, acc_x = _greedy(y[e_y], feats[j[e_edge]], dist[e_edge])
-        if acc_y:
-            n_match += len(acc_y)
-            # positions of the accepted y (y ids are distinct) and of their features
-            sorter = np.argsort(y)
-            ypos = sorter[np.searchsorted(y, np.asarray(acc_y), sorter=sorter)]
-            active[ypos] = False
-            free[slot[np.asarray(acc_x, dtype=np.int64)]] = False
+        n_match += accept(e_y, j[e_edge], dist[e_edge])
     return n_match
