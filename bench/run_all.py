@@ -1,4 +1,4 @@
-"""Run the whole bench suite (issue 9) and summarise it: ``./dev bench [--quick] [...]``.
+"""Run the whole bench suite and summarise it: ``./dev bench [--quick] [...]``.
 
 Runs each ``bench/bench_*.py`` script in its own process, in the order below, with the
 arguments of the chosen mode (``--quick``: smaller sizes and single runs, minutes instead
@@ -43,6 +43,9 @@ SUITE: dict[str, tuple[str, list[str], list[str]]] = {
     "api": ("bench_api.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "upload": ("bench_upload.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "scaling": ("bench_scaling.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
+    "flood": ("bench_flood.py", ["--repeat", "3"], ["--quick"]),
+    "region_overlap": ("bench_region_overlap.py", [], []),
+    "mesh_io": ("bench_mesh_io.py", [], ["--quick"]),
 }
 #: Output lines kept in the summary: medians, ratios, goals, speed-ups, memory, totals.
 KEY = re.compile(r"median|ratio|speed-up|goal|RSS|total|req/s|growth|wall|MB/s|equal|^\| ",
