@@ -99,6 +99,21 @@ def average_replicates(per_shape: Sequence[Mapping[str, Any]], key: str, *, prot
     return np.where(ok > 0, np.nansum(stack, axis=0) / np.maximum(ok, 1), np.nan)
 
 
+def average_point(per_shape: Sequence[Mapping[str, Any]], key: str) -> float | None:
+    """The unresampled Average over every strength (the board's number, as a fraction)."""
+    by: dict[tuple[str, str], list[float]] = {}
+    for r in per_shape:
+        v = r.get(key)
+        if v is not None and math.isfinite(float(v)):
+            by.setdefault((str(r["class"]), str(r["null"])), []).append(float(v))
+    cells: dict[str, list[float]] = {}
+    for (cls, _null), vals in by.items():
+        cells.setdefault(cls, []).append(float(np.mean(vals)))
+    if not cells:
+        return None
+    return float(np.mean([np.mean(v) for v in cells.values()]))
+
+
 def _competition_ranks(values: npt.NDArray[np.float64], higher_is_better: bool
                        ) -> npt.NDArray[np.float64]:
     """Rank 1 + (number of strictly better methods) per column; NaN stays NaN (last)."""
@@ -119,7 +134,7 @@ def paired_p(diff: npt.NDArray[np.float64]) -> float:
 
 def rank_board(replicates: Mapping[str, npt.ArrayLike], points: Mapping[str, float | None],
                *, higher_is_better: bool, level: float = LEVEL, alpha: float = ALPHA,
-               ) -> dict[str, dict[str, Any]]:
+               point_ranks: Mapping[str, int] | None = None) -> dict[str, dict[str, Any]]:
     """Point rank, rank interval and tier of every method of a board.
 
     Parameters
@@ -130,31 +145,43 @@ def rank_board(replicates: Mapping[str, npt.ArrayLike], points: Mapping[str, flo
         Each method's rank key value (the board's number).
     higher_is_better : bool
         Direction of the rank key.
+    point_ranks : mapping name -> int, optional
+        The ranks the board prints (its own tie rule); the intervals are widened to
+        contain them.  Default: competition ranks of ``points``.
 
     Returns
     -------
     dict
         name -> ``rank`` (competition rank of the point values), ``rank_interval``
-        ``[lo, hi]``, ``tier`` (1 = best), ``p_vs_tier_best`` (None for a tier's best).
+        ``[lo, hi]``, ``key_interval`` (the rank key's percentile interval over the same
+        replicates, in their units), ``tier`` (1 = best), ``p_vs_tier_best`` (None for a
+        tier's best).
         Methods without a value get rank, interval and tier None.
     """
     names = [n for n in points if points[n] is not None and math.isfinite(float(points[n]))]
     out: dict[str, dict[str, Any]] = {
-        n: {"rank": None, "rank_interval": None, "tier": None, "p_vs_tier_best": None}
-        for n in points}
+        n: {"rank": None, "rank_interval": None, "key_interval": None, "tier": None,
+            "p_vs_tier_best": None} for n in points}
     if not names:
         return out
     sign = 1.0 if higher_is_better else -1.0
     pv = np.array([float(points[n]) for n in names])  # type: ignore[arg-type]
     point_rank = 1 + (sign * pv[None, :] > sign * pv[:, None]).sum(axis=1)
+    if point_ranks is not None:
+        point_rank = np.array([int(point_ranks.get(n, point_rank[i]))
+                               for i, n in enumerate(names)])
     reps = np.vstack([np.asarray(replicates[n], dtype=np.float64) for n in names])
     ranks = _competition_ranks(reps, higher_is_better)
     q = (1.0 - level) / 2.0
     for i, n in enumerate(names):
         lo, hi = np.quantile(ranks[i], [q, 1.0 - q])
         lo, hi = min(float(lo), float(point_rank[i])), max(float(hi), float(point_rank[i]))
+        finite = reps[i][np.isfinite(reps[i])]
+        key_iv = ([float(v) for v in np.quantile(finite, [q, 1.0 - q])] if len(finite)
+                  else None)
         out[n].update(rank=int(point_rank[i]), rank_interval=[int(math.floor(lo)),
-                                                              int(math.ceil(hi))])
+                                                              int(math.ceil(hi))],
+                      key_interval=key_iv)
     # tiers: best remaining method, then Holm over its comparisons with the others
     order = sorted(range(len(names)), key=lambda i: (-sign * pv[i], names[i]))
     left = list(order)

@@ -25,6 +25,8 @@ from sqlalchemy.orm import Session
 from app.models import Benchmark, Method, Score, State, Submission
 from app.services.errors import NotFound, ServiceError
 from evaluation.protocol import PROTOCOL
+from evaluation.ranking import LABEL as RANK_LABEL
+from evaluation.ranking import average_point, average_replicates, rank_board
 from evaluation.version import EVALUATOR_VERSION
 
 TRACKS = ("point-detection", "region-detection", "point-description", "region-description",
@@ -34,6 +36,37 @@ TRACKS = ("point-detection", "region-detection", "point-description", "region-de
 RANKING = {"point-detection": ("kappa", True), "region-detection": ("headline", True),
            "point-description": ("headline", False), "region-description": ("headline", False),
            "dense-description": ("headline", False)}
+
+
+def _add_rank_intervals(rows: list[dict[str, Any]], results: dict[int, Any],
+                        method_ids: dict[str, int], key: str, higher: bool,
+                        benchmark: str) -> None:
+    """Add ``rank_interval``, ``tier`` and ``key_interval`` to every row (evaluation.ranking).
+
+    The replicates come from each result's per-shape values of the rank key (``kappa``, or
+    the track's headline key), with one seeded draw shared by every method of the board.
+    ``key_interval`` is in the board's units (percent for the detection tracks).
+    """
+    reps: dict[str, Any] = {}
+    points: dict[str, float | None] = {}
+    scale: dict[str, float] = {}
+    for r in rows:
+        res = results.get(method_ids[r["method"]]) or {}
+        per_shape = res.get("per_shape") or []
+        field = key if key != "headline" else res.get("headline_key", "repeatability")
+        scale[r["method"]] = 100.0 if str(res.get("track", "")).endswith("detection") else 1.0
+        points[r["method"]] = average_point(per_shape, field) if per_shape else None
+        if points[r["method"]] is not None:
+            reps[r["method"]] = average_replicates(per_shape, field, protocol=PROTOCOL,
+                                                   benchmark=benchmark)
+    ranked = rank_board(reps, points, higher_is_better=higher,
+                        point_ranks={r["method"]: r["rank"] for r in rows})
+    for r in rows:
+        got = ranked.get(r["method"], {})
+        iv = got.get("key_interval")
+        r["rank_interval"] = got.get("rank_interval")
+        r["tier"] = got.get("tier")
+        r["key_interval"] = ([v * scale[r["method"]] for v in iv] if iv else None)
 
 
 def _row(m: Any, score_result: dict[str, Any] | None) -> dict[str, Any]:
@@ -182,12 +215,14 @@ def _entry(session: Session, benchmark_name: str, track: str) -> _Entry:
     results = dict(session.execute(select(Score.id, Score.result)
                                    .where(Score.id.in_(ids))).all()) if ids else {}
     key, higher = RANKING[track]
+    rows = rank([_row(m, results.get(m.score_id)) for m in latest.values()], key, higher)
+    _add_rank_intervals(rows, {m.method_id: results.get(m.score_id) for m in latest.values()},
+                        {m.name: m.method_id for m in latest.values()}, key, higher,
+                        bench.name)
     data = {"benchmark": bench.name, "benchmark_hash": bench.benchmark_hash,
             "benchmark_version": bench.version, "track": track, "protocol": PROTOCOL,
             "evaluator_version": EVALUATOR_VERSION, "ranking_key": key,
-            "higher_is_better": higher,
-            "rows": rank([_row(m, results.get(m.score_id)) for m in latest.values()],
-                         key, higher)}
+            "higher_is_better": higher, "rank_interval_method": RANK_LABEL, "rows": rows}
     etag = hashlib.sha256(repr(version).encode()).hexdigest()[:32]
     entry = _Entry(version, data, etag, now, generation)
     with _lock:
@@ -337,9 +372,13 @@ def to_csv(data: dict[str, Any]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["rank", "method", "is_baseline", "headline", "kappa", "n_points", *classes,
-                "evaluator_version", "date"])
+                "evaluator_version", "date", "rank_interval_lo", "rank_interval_hi", "tier",
+                "key_interval_lo", "key_interval_hi"])
     for r in data["rows"]:
+        ri = r.get("rank_interval") or [None, None]
+        ki = r.get("key_interval") or [None, None]
         w.writerow([r["rank"], r["method"], r["is_baseline"], r["headline"], r["kappa"],
                     r["n_points"], *(r["per_class"].get(c) for c in classes),
-                    r["evaluator_version"], r["date"]])
+                    r["evaluator_version"], r["date"], ri[0], ri[1], r.get("tier"),
+                    ki[0], ki[1]])
     return buf.getvalue()

@@ -123,6 +123,10 @@ def board_page(benchmark: str, track: str, request: Request, db: SessionDep,
     shown = [{**r, "owner": owners.get(r.get("owner_id")), "method_id": ids.get(r["method"]),
               "headline_text": num(r["headline"]), "kappa_text": num(r["kappa"]),
               "n_points_text": num(r["n_points"], 1),
+              "rank_interval_text": ("{}–{}".format(*r["rank_interval"])
+                                     if r.get("rank_interval") else ""),
+              "key_interval_text": ("[{:.2f}, {:.2f}]".format(*r["key_interval"])
+                                    if r.get("key_interval") else ""),
               "classes": [num(r["per_class"].get(c)) for c in classes],
               "date_text": (r.get("date") or "")[:10] or "--",
               "dense": limit is not None and (r.get("n_points") or 0) > limit} for r in rows]

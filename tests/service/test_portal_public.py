@@ -582,5 +582,7 @@ def test_flooding_is_flagged_dense_and_ranks_by_kappa(scored: Scored, tmp_path: 
     assert page.board_methods == ["oracle", "flood", "random"]
     row = html[html.index('data-method="flood"'):]
     row = row[:row.index("</tr>")]
-    assert 'class="badge dense"' in row and ">100.00<" in row and ">0.00<" in row
+    assert 'class="badge dense"' in row and ">100.00<" in row
+    assert 'data-col="kappa">0.00 ' in row  # kappa 0, then its interval
+    assert 'class="badge tier"' in row and 'rank-interval' in row
     assert html.count('class="badge dense"') == 2  # flood's row and the rule's explanation

@@ -245,7 +245,11 @@ def test_board_ranks_sorts_and_exports(client, make_submission) -> None:  # type
     assert bad.status_code == 400 and "cannot sort" in bad.json()["error"]["message"]
     csv_lines = client.get(url, params={"format": "csv"}).text.splitlines()
     assert csv_lines[0] == ("rank,method,is_baseline,headline,kappa,n_points,holes,noise,"
-                            "evaluator_version,date")
+                            "evaluator_version,date,rank_interval_lo,rank_interval_hi,tier,"
+                            "key_interval_lo,key_interval_hi")
+    for r in rows:  # two perfect oracles: indistinguishable, both first
+        assert r["rank_interval"] == [1, 1] and r["tier"] == 1
+        assert r["key_interval"] == [100.0, 100.0]
     assert csv_lines[1].startswith(f"1,oracle_a,False,100.0,100.0,{rows[0]['n_points']},"
                                    "100.0,100.0,")
     tex = client.get(url, params={"format": "latex"}).text.splitlines()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evaluation.ranking import average_replicates, paired_p, rank_board
+from evaluation.ranking import average_point, average_replicates, paired_p, rank_board
 
 
 def records(values: dict[str, float], classes=("isometry", "noise", "holes")) -> list[dict]:
@@ -74,8 +74,8 @@ def test_lower_is_better_boards_rank_the_other_way() -> None:
 
 def test_methods_without_a_value_are_unranked() -> None:
     out = rank_board({"a": np.ones(10)}, {"a": 0.5, "none": None}, higher_is_better=True)
-    assert out["none"] == {"rank": None, "rank_interval": None, "tier": None,
-                           "p_vs_tier_best": None}
+    assert out["none"] == {"rank": None, "rank_interval": None, "key_interval": None,
+                           "tier": None, "p_vs_tier_best": None}
     assert out["a"]["rank"] == 1 and out["a"]["tier"] == 1
 
 
@@ -83,3 +83,13 @@ def test_paired_p() -> None:
     assert paired_p(np.zeros(100)) == 1.0
     assert paired_p(np.ones(100)) == 0.0
     assert paired_p(np.r_[np.ones(90), -np.ones(10)]) == 0.2
+
+
+def test_average_point_is_the_tables_average() -> None:
+    r = np.random.default_rng(3)
+    a = records(method(r, 0.5))
+    expect = np.mean([np.mean([x["kappa"] for x in a if x["class"] == c])
+                      for c in ("isometry", "noise", "holes")])
+    assert average_point(a, "kappa") == expect
+    a[0]["kappa"] = None  # skipped like the tables skip NaN
+    assert average_point(a, "kappa") is not None
