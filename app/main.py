@@ -20,6 +20,7 @@ from app.ratelimit import Limiter
 from app.schemas import Health
 from app.security import InvalidValue, SecurityHeaders, Unavailable, secure
 from app.services import dispatch
+from app.services import health as health_report
 from app.services.errors import ServiceError
 from app.storage import make_storage
 from app.web import errors as portal_errors
@@ -65,10 +66,17 @@ def create_app(settings: Settings | None = None,
     app.state.storage = make_storage(settings)
     app.state.sender = sender or dispatch.celery_sender(settings)
 
+    app.state.supervisor = None  # featbench serve sets its embedded workers' supervisor
+    health_cache = health_report.Cached()
+
     @app.get(f"{API}/health", response_model=Health, tags=["health"],
-             summary="Liveness check", responses=errors(500))
-    def health() -> Health:
-        return Health(status="ok")
+             summary="Liveness, workers, queue depth and first-start progress",
+             responses={**errors(500), 503: {"model": Health, "description":
+                                              "degraded: no worker scoring submissions is alive"}})
+    def health() -> Response:
+        body = health_cache.get(app.state.session_factory, settings, app.state.supervisor)
+        return JSONResponse(body, status_code=503 if body["status"] == "degraded" else 200,
+                            headers={"Cache-Control": "no-store"})
 
     app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, uploads.router,

@@ -194,8 +194,54 @@ class Score(Base):
     headline: Mapped[float | None] = mapped_column(Float, default=None)
     kappa: Mapped[float | None] = mapped_column(Float, default=None)
     mean_n_features: Mapped[float | None] = mapped_column(Float, default=None)
+    #: Scheduling lane: :data:`PARTICIPANT` or :data:`HOUSE` (baselines and rescores).
+    priority: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    #: What the worker last reported while running (``{"stage", "done", "total", ...}``).
+    progress: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
 
     submission: Mapped[Submission] = relationship()
+
+
+#: Score lanes (``Score.priority``): participants' scoring never waits behind the house's.
+PARTICIPANT, HOUSE = 0, 1
+
+
+class BaselineRun(Base):
+    """One computation of a baseline on a benchmark under one evaluator version (B6).
+
+    Unique per (benchmark, name, evaluator version): a baseline already queued, running or
+    submitted is not queued again.  ``state``: queued, running, submitted or failed.
+    """
+
+    __tablename__ = "baseline_run"
+    __table_args__ = (UniqueConstraint("benchmark_id", "name", "evaluator_version"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    benchmark_id: Mapped[int] = mapped_column(ForeignKey("benchmark.id"), index=True)
+    name: Mapped[str] = mapped_column(String(100))
+    evaluator_version: Mapped[str] = mapped_column(String(100))
+    state: Mapped[str] = mapped_column(String(20), default="queued")
+    attempt: Mapped[int] = mapped_column(Integer, default=1, server_default="1")
+    progress: Mapped[dict[str, Any] | None] = mapped_column(JSON, default=None)
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    enqueued_at: Mapped[datetime | None] = mapped_column(default=None)
+    started_at: Mapped[datetime | None] = mapped_column(default=None)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(default=None)
+    finished_at: Mapped[datetime | None] = mapped_column(default=None)
+
+
+class WorkerBeat(Base):
+    """A worker process's liveness (its main process writes ``seen_at`` every few seconds)."""
+
+    __tablename__ = "worker_beat"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    hostname: Mapped[str] = mapped_column(String(300), unique=True)
+    queues: Mapped[str] = mapped_column(String(300))
+    pid: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[datetime] = mapped_column()
+    seen_at: Mapped[datetime] = mapped_column()
+    stopped_at: Mapped[datetime | None] = mapped_column(default=None)
 
 
 class ShapeScore(Base):

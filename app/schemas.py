@@ -21,8 +21,19 @@ class ErrorBody(BaseModel):
 
 
 class Health(BaseModel):
-    model_config = ConfigDict(json_schema_extra={"examples": [{"status": "ok"}]})
-    status: str = Field(examples=["ok"])
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "status": "ok", "workers": {"alive": 2, "starting": 0,
+                                    "names": ["house@host/41", "participants@host/40"]},
+        "queue": {"participants_queued": 1, "participants_running": 1, "house_queued": 3,
+                  "house_running": 1, "baseline_runs_queued": 9, "baseline_runs_running": 1},
+        "preparing": {"state": "building", "done": 12, "total": 55}}]})
+    status: str = Field(examples=["ok"], description="ok, or degraded (HTTP 503) when no "
+                        "worker that scores submissions is alive")
+    workers: dict[str, Any] = Field(default_factory=dict)
+    queue: dict[str, int] = Field(default_factory=dict)
+    preparing: dict[str, Any] | None = Field(
+        default=None, description="the first start's build of the default benchmark")
+    message: str | None = None
 
 
 class UserCreate(BaseModel):

@@ -200,7 +200,8 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
           classes: Sequence[str] | None = None, strengths: Sequence[int] = STRENGTHS,
           seed: int = 0, vertex_order: str = "shuffled", rho: float | None = None,
           previews: bool = True, progress: bool = False,
-          benchmark_name: str | None = None) -> BuildReport:
+          benchmark_name: str | None = None,
+          on_shape: Callable[[int, int, str], None] | None = None) -> BuildReport:
     """Build a benchmark directory (contract.md) under ``out``.
 
     Parameters
@@ -223,6 +224,9 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
         Default ``0.035 * sqrt(area)`` of the null.
     progress : bool
         Show a rich progress bar (one step per shape) on stderr.
+    on_shape : callable, optional
+        ``on_shape(done, total, shape_id)`` before each transformed shape is made (``done``
+        shapes are finished), and ``on_shape(total, total, "")`` when all are.
 
     Returns
     -------
@@ -254,9 +258,19 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
     extra = {"generator_version": GENERATOR_VERSION,
              "seed": int(seed), "vertex_order": vertex_order}
     total = len(classes) * len(strengths)
-    with _progress(progress, total) as advance:
+    with _progress(progress, total) as bar:
+        started = [0]
+
+        def advance(shape_id: str) -> None:
+            bar(shape_id)
+            if on_shape is not None:
+                on_shape(started[0], total, shape_id)
+            started[0] += 1
+
         shapes = _make_shapes(src, ctx, classes, strengths, seed, vertex_order, root, previews,
                               report, advance)
+        if on_shape is not None:
+            on_shape(total, total, "")
         write_benchmark(root, benchmark_name or src.name, {null_id: ctx.shape}, shapes,
                         rho=default_rho(ctx.area) if rho is None else rho,
                         null_info={null_id: null_info(src, ctx)}, extra=extra)

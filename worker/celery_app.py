@@ -2,7 +2,7 @@
 
 Late acks with rejection on a lost worker, prefetch 1 on a prefork pool, hard and soft time
 limits, a Redis visibility timeout of at least 1.5 x the hard limit (checked), JSON only,
-results ignored, and the queues ``score``, ``rescore`` and ``maintenance``.  The beat schedule
+results ignored, and the queues ``score``, ``rescore``, ``maintenance`` and ``baselines``.  The beat schedule
 runs the reaper every REAPER_INTERVAL_S.
 """
 
@@ -41,7 +41,8 @@ def celery_config(settings: Settings) -> dict[str, Any]:
         "event_serializer": "json",
         "task_queues": [Queue(q, Exchange(q), routing_key=q) for q in dispatch.QUEUES],
         "task_default_queue": dispatch.QUEUE_SCORE,
-        "task_routes": {dispatch.TASK_REAP: {"queue": dispatch.QUEUE_MAINTENANCE}},
+        "task_routes": {dispatch.TASK_REAP: {"queue": dispatch.QUEUE_MAINTENANCE},
+                        dispatch.TASK_RUN_BASELINE: {"queue": dispatch.QUEUE_BASELINES}},
         "beat_schedule": {
             "reap": {"task": dispatch.TASK_REAP, "schedule": settings.reaper_interval_s,
                      "options": {"queue": dispatch.QUEUE_MAINTENANCE,
@@ -68,7 +69,8 @@ def make_celery(settings: Settings) -> Celery:
     check_config(settings)
     app = Celery("featbench", set_as_current=False)
     app.conf.update(celery_config(settings))
-    from worker import tasks
+    from worker import beats, tasks
 
     tasks.register(app, settings)
+    beats.install(app, settings)
     return app

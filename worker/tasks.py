@@ -28,7 +28,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.db import make_engine, make_session_factory
 from app.models import Benchmark, Score, Submission
-from app.services import dispatch, scores
+from app.services import dispatch, scheduler, scores
 from app.storage import Storage, StorageError, make_storage
 from evaluation.errors import InvalidInput
 from evaluation.geometry.geodesics import GeodesicSolver
@@ -129,21 +129,66 @@ def materialise(storage: Storage, bench: Benchmark, cache_dir: Path) -> Path:
     return target
 
 
-@contextmanager
-def heartbeating(ctx: Context, score_id: int, attempt: int) -> Iterator[None]:
-    """Update heartbeat_at every HEARTBEAT_S while the body runs (L3)."""
-    stop = threading.Event()
+#: Seconds between progress writes while the stage changes (heartbeats stay HEARTBEAT_S).
+PROGRESS_S = 2.0
 
-    def beat() -> None:
-        while not stop.wait(ctx.settings.heartbeat_s):
+
+class Reporter:
+    """The stage a task is in, set by the task's thread and written by its heartbeat thread."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._progress: dict[str, Any] | None = None
+        self._dirty = False
+
+    def set(self, stage: str, done: int | None = None, total: int | None = None,
+            **extra: Any) -> None:
+        p: dict[str, Any] = {"stage": stage, **extra}
+        if total:
+            p.update(done=int(done or 0), total=int(total))
+        with self._lock:
+            self._progress, self._dirty = p, True
+
+    def take(self) -> dict[str, Any] | None:
+        """The progress if it changed since the last call, else None."""
+        with self._lock:
+            if not self._dirty:
+                return None
+            self._dirty = False
+            return self._progress
+
+    def on_evaluate(self, event: str, **info: Any) -> None:
+        """The evaluator's progress callback (``evaluation.evaluate.Progress``)."""
+        if event == "null":
+            self.set("null side", null=info.get("null_id"))
+        elif event == "balls":
+            self.set("null side", info.get("done"), info.get("total"))
+        elif event == "shape":
+            self.set("shape", info.get("done"), info.get("total"))
+
+
+@contextmanager
+def heartbeating(ctx: Context, beat: Any, reporter: Reporter | None = None) -> Iterator[None]:
+    """Call ``beat(session, progress)`` every HEARTBEAT_S while the body runs (L3), and
+    within PROGRESS_S of a change of the reporter's stage."""
+    stop = threading.Event()
+    wake = min(PROGRESS_S, ctx.settings.heartbeat_s)
+
+    def run() -> None:
+        last = time.monotonic()
+        while not stop.wait(wake):
+            progress = reporter.take() if reporter is not None else None
+            if progress is None and time.monotonic() - last < ctx.settings.heartbeat_s:
+                continue
             try:
                 with ctx.session() as s:
-                    scores.heartbeat(s, score_id, attempt)
+                    beat(s, progress)
                     s.commit()
+                last = time.monotonic()
             except Exception:  # a missed beat is recovered by the next one or the reaper
-                log.exception("heartbeat failed for score %s", score_id)
+                log.exception("heartbeat failed")
 
-    t = threading.Thread(target=beat, name=f"heartbeat-{score_id}", daemon=True)
+    t = threading.Thread(target=run, name="heartbeat", daemon=True)
     t.start()
     try:
         yield
@@ -152,7 +197,7 @@ def heartbeating(ctx: Context, score_id: int, attempt: int) -> Iterator[None]:
         t.join(timeout=5)
 
 
-def compute(ctx: Context, score_id: int) -> dict[str, Any]:
+def compute(ctx: Context, score_id: int, reporter: Reporter | None = None) -> dict[str, Any]:
     """Evaluate one score's submission (no state changes)."""
     from evaluation.evaluate import evaluate
 
@@ -166,11 +211,16 @@ def compute(ctx: Context, score_id: int) -> dict[str, Any]:
         s.expunge_all()
     if key is None:
         raise InvalidInput([])  # raw file deleted: not rescorable
+    reporter = reporter or Reporter()
+    if bench_row.benchmark_hash not in ctx.benchmarks:
+        reporter.set("fetching the benchmark")
     bench, solvers = ctx.benchmark(bench_row)
     with tempfile.TemporaryDirectory(dir=ctx.settings.staging_dir) as tmp:
+        reporter.set("reading")
         path = ctx.storage.get_file("uploads", key, Path(tmp) / "submission.zip")
         bundle = read_bundle(path, bench.manifest)
-        return evaluate(bench, bundle, solvers=solvers, n_jobs=1)
+        return evaluate(bench, bundle, solvers=solvers, n_jobs=1,
+                        progress=reporter.on_evaluate)
 
 
 def plain_error(exc: BaseException) -> str:
@@ -185,17 +235,28 @@ def plain_error(exc: BaseException) -> str:
 
 
 def run_score(ctx: Context, score_id: int, attempt: int) -> str:
-    """Claim, heartbeat, evaluate, write; every exit is terminal or requeued (L1-L5)."""
+    """Claim, heartbeat, evaluate, write; every exit is terminal or requeued (L1-L5).
+
+    The message is a slot of its score's lane: the worker claims the lane's next score in
+    the scheduler's fair order, which may be another than ``score_id`` (that one's turn
+    comes with another message, :mod:`app.services.scheduler`).
+    """
     with ctx.session() as s:
-        claimed = scores.claim(s, score_id, attempt, EVALUATOR_VERSION, PROTOCOL)
+        lane = scheduler.lane_of(s, score_id)
+        claimed = None if lane is None else scheduler.claim_next(s, lane, EVALUATOR_VERSION,
+                                                                 PROTOCOL)
         s.commit()
-    if not claimed:
+    if claimed is None:
         return "noop"
+    score_id, attempt = claimed
+    reporter = Reporter()
     try:
-        with heartbeating(ctx, score_id, attempt):
+        with heartbeating(ctx, lambda s, p: scores.heartbeat(s, score_id, attempt, p),
+                          reporter):
             if ctx.settings.debug_score_delay_s:
+                reporter.set("waiting (test delay)")
                 time.sleep(ctx.settings.debug_score_delay_s)
-            result = compute(ctx, score_id)
+            result = compute(ctx, score_id, reporter)
         with ctx.session() as s:
             ok = scores.finish(s, score_id, attempt, result)
             s.commit()
@@ -217,7 +278,11 @@ def run_score(ctx: Context, score_id: int, attempt: int) -> str:
 
 
 def run_baseline(ctx: Context, benchmark_id: int, name: str) -> str:
-    """Run a registered baseline on the benchmark's public shapes and submit it (B6)."""
+    """Run a registered baseline on the benchmark's public shapes and submit it (B6).
+
+    The run's row (:class:`app.models.BaselineRun`) is claimed first, so a duplicate message
+    runs nothing; its progress names the shape being computed.
+    """
     from app.services import baselines, uploads
     from evaluation.methods import registry
     from evaluation.methods.runner import run_baseline as run_method
@@ -226,23 +291,52 @@ def run_baseline(ctx: Context, benchmark_id: int, name: str) -> str:
         bench = s.get(Benchmark, benchmark_id)
         assert bench is not None
         if baselines.exists(s, benchmark_id, name):
+            baselines.finish_run(s, benchmark_id, name, "submitted")
+            s.commit()
             return "noop"
+        claimed = baselines.claim_run(s, benchmark_id, name)
         s.expunge(bench)
-    bench_dir, _ = ctx.benchmark(bench)
-    with tempfile.TemporaryDirectory(dir=ctx.settings.staging_dir) as tmp:
-        out = Path(tmp) / f"{name}.zip"
-        run_method(registry.get(name), bench_dir.root, out, seed=0,
-                   cache_dir=ctx.settings.cache_dir / "methods")
-        with open(out, "rb") as f:
-            staged = uploads.stage(f, ctx.settings.staging_dir,
-                                   ctx.settings.max_upload_bytes_dense)
-        try:
-            with ctx.session() as s:
-                baselines.add_submission(s, ctx.storage, ctx.settings, bench.name, staged,
-                                         name)
-                s.commit()
-        finally:
-            staged.discard()
+        s.commit()
+    if not claimed:
+        return "noop"
+    reporter = Reporter()
+    n_shapes = len(bench.manifest["shapes"])
+    done = [0]
+
+    def on_shape(shape_id: str) -> None:
+        done[0] += 1
+        reporter.set("shape", done[0], n_shapes)
+
+    try:
+        with heartbeating(ctx, lambda s, p: baselines.beat_run(s, benchmark_id, name, p),
+                          reporter):
+            if bench.benchmark_hash not in ctx.benchmarks:
+                reporter.set("fetching the benchmark")
+            bench_dir, _ = ctx.benchmark(bench)
+            reporter.set("shape", 0, n_shapes)
+            with tempfile.TemporaryDirectory(dir=ctx.settings.staging_dir) as tmp:
+                out = Path(tmp) / f"{name}.zip"
+                run_method(registry.get(name), bench_dir.root, out, seed=0,
+                           cache_dir=ctx.settings.cache_dir / "methods", progress=on_shape)
+                reporter.set("submitting")
+                with open(out, "rb") as f:
+                    staged = uploads.stage(f, ctx.settings.staging_dir,
+                                           ctx.settings.max_upload_bytes_dense)
+                try:
+                    with ctx.session() as s:
+                        baselines.add_submission(s, ctx.storage, ctx.settings, bench.name,
+                                                 staged, name)
+                        baselines.finish_run(s, benchmark_id, name, "submitted")
+                        s.commit()
+                finally:
+                    staged.discard()
+    except Exception as exc:
+        log.exception("baseline %s on benchmark %s failed", name, benchmark_id)
+        with ctx.session() as s:
+            baselines.finish_run(s, benchmark_id, name, "failed",
+                                 f"{type(exc).__name__}: {exc}"[:2000])
+            s.commit()
+        return "failed"
     return "submitted"
 
 
@@ -254,11 +348,15 @@ def run_reap(ctx: Context) -> dict[str, int]:
     lost = dispatch.broker_lost(ctx.settings)
     if lost:
         log.warning("the broker lost its data: re-sending every queued score")
+    from app.services import baselines
+
     with ctx.session() as s:
         report = scores.reap(s, ctx.settings, resend_queued=lost)
         expired = upload_sessions.expire(s, ctx.settings)
+        runs = baselines.reap_runs(s, ctx.settings)
         s.commit()
-    return {**vars(report), "expired_uploads": expired, "broker_lost": int(lost)}
+    return {**vars(report), "expired_uploads": expired, "broker_lost": int(lost),
+            "baseline_runs_resent": len(runs)}
 
 
 def register(app: Celery, settings: Settings) -> Context:

@@ -28,8 +28,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     w = sub.add_parser("worker", help="run a Celery worker against the configured broker")
     w.add_argument("--beat", action="store_true", help="also run the reaper schedule")
     w.add_argument("--concurrency", type=int, help="processes (default FEATBENCH_WORKER_CONCURRENCY)")
-    w.add_argument("--queues", default="score,rescore,maintenance")
-    w.add_argument("--loglevel", default="info")
+    w.add_argument("--queues", default="score,rescore,maintenance,baselines",
+                   help="queues to consume (default all): score (participants), rescore "
+                   "(baseline and rescore scoring), baselines (baseline computations), "
+                   "maintenance (the reaper)")
+    w.add_argument("--hostname", metavar="NAME",
+                   help="the worker's node name (default celery@HOST)")
+    w.add_argument("--nice", type=int, default=0, metavar="N",
+                   help="lower the worker's CPU priority by N (for the house workers)")
+    w.add_argument("--loglevel", default="info", help="Celery log level (default info)")
     w.set_defaults(func=cmd_worker)
 
     b = sub.add_parser("benchmark", help="manage registered benchmarks (organiser)")
@@ -183,52 +190,100 @@ def cmd_user_add(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
+def bind_socket(host: str, port: int) -> Any:
+    """The listening socket of ``serve``, bound before any work is queued (an address in use
+    fails here, not after the baselines were queued)."""
+    import socket
+
+    infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(addr)
+        sock.listen(2048)
+    except OSError:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def _start_first_build(settings: Any) -> Any:
+    """The default benchmark's build, registration and baseline queueing in a child process
+    (``app.services.first_start``), so the server answers meanwhile."""
+    import os
+    import subprocess
+
+    from app.services import first_start
+    from worker import local
+
+    first_start.write_status(settings, state="starting", done=0, total=None)
+    print("first start: building the default benchmark in the background; the pages show "
+          "its progress", file=sys.stderr)
+    env = {**os.environ, **local.settings_env(settings),
+           "FEATBENCH_SEED_BASELINES": "1" if settings.seed_baselines else "0"}
+    return subprocess.Popen([sys.executable, "-m", "app.services.first_start"], env=env,
+                            start_new_session=True)
+
+
+def uvicorn_server(app: Any, host: str, port: int) -> Any:
     import uvicorn
 
+    return uvicorn.Server(uvicorn.Config(app, host=host, port=port))
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
     from app.config import get_settings
     from app.main import create_app
     from worker import local
 
     settings = get_settings()
+    try:
+        sock = bind_socket(args.host, args.port)
+    except OSError as exc:
+        print(f"featbench serve: cannot listen on {args.host}:{args.port}: {exc.strerror or exc}"
+              " (is another server running? pass --port)", file=sys.stderr)
+        return 1
     _prepare(settings)
+    builder = None
     if settings.build_default_benchmark and not args.no_build and not _has_benchmark(settings):
-        from evaluation.datasets import build
-
-        out = settings.home / "benchmarks" / "default"
-        print(f"first start: building the default benchmark in {out} (a few minutes)",
-              file=sys.stderr)
-        build(out, progress=True)
-        register_dir(settings, out)
-    if settings.seed_baselines:  # first start, and again after an evaluator upgrade (B6)
+        builder = _start_first_build(settings)
+    elif settings.seed_baselines:  # and again after an evaluator upgrade (B6); deduplicated
         from app.services import dispatch
 
         dispatch.prepare_broker(settings)
         n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
         if n:
-            print(f"queued {n} baseline run(s) for the worker", file=sys.stderr)
-    proc = None
+            print(f"queued {n} baseline run(s) for the house worker", file=sys.stderr)
+    supervisor = None
     if settings.embedded_worker and not args.no_worker:
-        proc = local.start(settings)
+        supervisor = local.Supervisor(settings).start()
 
     def _exit(signum: int, _frame: Any) -> None:
         raise SystemExit(128 + signum)
 
     # uvicorn re-raises SIGINT/SIGTERM after its shutdown: exit through ``finally`` so the
-    # embedded worker is stopped too.
+    # embedded workers and the first build are stopped too.
     signal.signal(signal.SIGTERM, _exit)
     signal.signal(signal.SIGINT, _exit)
     try:
         app = create_app(settings)
+        app.state.supervisor = supervisor
         # Everything imported or built so far (numpy, scipy, trimesh, the app) lives for the
         # whole process: keep it out of the collector's generations, so that full collections
         # under load stay short instead of walking the whole heap (the API's p99 tail).
         gc.collect()
         gc.freeze()
-        uvicorn.run(app, host=args.host, port=args.port)
+        print(f"featbench serve: listening on http://{args.host}:{args.port}", file=sys.stderr)
+        uvicorn_server(app, args.host, args.port).run(sockets=[sock])
     finally:
-        if proc is not None:
-            local.stop(proc)
+        if builder is not None and builder.poll() is None:
+            builder.terminate()
+            builder.wait(10)
+        if supervisor is not None:
+            supervisor.stop()
+        sock.close()
     return 0
 
 
@@ -243,9 +298,15 @@ def cmd_worker(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"featbench worker: {exc}", file=sys.stderr)
         return 2
+    if args.nice:
+        import os
+
+        os.nice(args.nice)
     argv = ["worker", "--loglevel", args.loglevel, "--queues", args.queues,
             "--pool", "prefork",
             "--concurrency", str(args.concurrency or settings.worker_concurrency)]
+    if args.hostname:
+        argv += ["--hostname", args.hostname]
     if args.beat:
         argv += ["--beat", "--schedule", str(settings.home / "celerybeat-schedule")]
     app.worker_main(argv)

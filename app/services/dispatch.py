@@ -25,7 +25,16 @@ TASK_SCORE = "featbench.score"
 TASK_REAP = "featbench.reap"
 TASK_RUN_BASELINE = "featbench.run_baseline"
 QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE = "score", "rescore", "maintenance"
-QUEUES = (QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE)
+#: Baseline computations (running a method on the public shapes): their own queue, so they
+#: never take a slot of the workers that score participants' submissions.
+QUEUE_BASELINES = "baselines"
+QUEUES = (QUEUE_SCORE, QUEUE_RESCORE, QUEUE_MAINTENANCE, QUEUE_BASELINES)
+#: What ``featbench worker`` consumes by default: everything.
+DEFAULT_WORKER_QUEUES = ",".join(QUEUES)
+#: The embedded mode's two workers: participants' scoring (with the reaper) and the house
+#: (baseline computations, baseline and rescore scoring), the latter at a lower CPU priority.
+PARTICIPANT_QUEUES = f"{QUEUE_SCORE},{QUEUE_MAINTENANCE}"
+HOUSE_QUEUES = f"{QUEUE_RESCORE},{QUEUE_BASELINES}"
 
 #: ``enqueued_at`` of a queued score whose message could not be sent.
 UNSENT_AT = datetime(2000, 1, 1, tzinfo=UTC)
@@ -140,10 +149,20 @@ def enqueue(session: Session, send: Send) -> None:
     session.info.setdefault(_PENDING, []).append(send)
 
 
+def queue_of_lane(priority: int) -> str:
+    """The queue of a score lane (``Score.priority``): 0 participants, else the house."""
+    return QUEUE_SCORE if priority == 0 else QUEUE_RESCORE
+
+
 def score_send(settings: Settings, score_id: int, attempt: int, *, countdown: float = 0.0,
                queue: str = QUEUE_SCORE) -> Send:
     return Send(TASK_SCORE, (score_id, attempt), queue, float(settings.task_expires_s),
                 countdown)
+
+
+def baseline_send(settings: Settings, benchmark_id: int, name: str) -> Send:
+    return Send(TASK_RUN_BASELINE, (benchmark_id, name), QUEUE_BASELINES,
+                float(settings.task_expires_s))
 
 
 @event.listens_for(Session, "after_commit")

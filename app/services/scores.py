@@ -30,13 +30,19 @@ def claim(session: Session, score_id: int, attempt: int, evaluator_version: str,
         update(Score).where(_cond(score_id, attempt, State.queued),
                             Score.evaluator_version == evaluator_version,
                             Score.protocol == protocol)
-        .values(state=State.running, started_at=now, heartbeat_at=now, error=None))
+        .values(state=State.running, started_at=now, heartbeat_at=now, error=None,
+                progress={"stage": "starting"}))
     return res.rowcount == 1  # type: ignore[attr-defined]
 
 
-def heartbeat(session: Session, score_id: int, attempt: int) -> bool:
+def heartbeat(session: Session, score_id: int, attempt: int,
+              progress: dict[str, Any] | None = None) -> bool:
+    """Still alive (L3), with the stage the worker reports, if any."""
+    values: dict[str, Any] = {"heartbeat_at": utcnow()}
+    if progress is not None:
+        values["progress"] = progress
     res = session.execute(update(Score).where(_cond(score_id, attempt, State.running))
-                          .values(heartbeat_at=utcnow()))
+                          .values(**values))
     return res.rowcount == 1  # type: ignore[attr-defined]
 
 
@@ -82,16 +88,22 @@ def requeue(session: Session, settings: Settings, score_id: int, attempt: int,
                   f"failed on our side after {attempt} attempts ({reason}); not counted "
                   "against your quota", from_state=from_state)
         return "failed" if ok else "noop"
+    countdown = settings.retry_backoff_s * 2 ** (attempt - 1)
     res = session.execute(update(Score).where(_cond(score_id, attempt, from_state))
                           .values(state=State.queued, attempt=attempt + 1,
-                                  enqueued_at=utcnow(), heartbeat_at=None,
+                                  enqueued_at=utcnow(), heartbeat_at=None, progress=None,
                                   traceback=reason))
     if res.rowcount != 1:  # type: ignore[attr-defined]
         return "noop"
-    countdown = settings.retry_backoff_s * 2 ** (attempt - 1)
     dispatch.enqueue(session, dispatch.score_send(settings, score_id, attempt + 1,
-                                                  countdown=countdown))
+                                                  countdown=countdown,
+                                                  queue=_queue(session, score_id)))
     return "requeued"
+
+
+def _queue(session: Session, score_id: int) -> str:
+    lane = session.scalar(select(Score.priority).where(Score.id == score_id))
+    return dispatch.queue_of_lane(lane or 0)
 
 
 def retry(session: Session, settings: Settings, score_id: int) -> Score:
@@ -108,7 +120,8 @@ def retry(session: Session, settings: Settings, score_id: int) -> Score:
                                   enqueued_at=utcnow(), error=None, finished_at=None))
     if res.rowcount != 1:  # type: ignore[attr-defined]
         raise Conflict("only failed or cancelled scores can be requeued")
-    dispatch.enqueue(session, dispatch.score_send(settings, score_id, attempt + 1))
+    dispatch.enqueue(session, dispatch.score_send(settings, score_id, attempt + 1,
+                                                  queue=_queue(session, score_id)))
     session.refresh(row)
     return row
 
@@ -149,6 +162,7 @@ def reap(session: Session, settings: Settings, *, resend_queued: bool = False) -
         res = session.execute(update(Score).where(_cond(sid, attempt, State.queued))
                               .values(enqueued_at=now))
         if res.rowcount == 1:  # type: ignore[attr-defined]
-            dispatch.enqueue(session, dispatch.score_send(settings, sid, attempt))
+            dispatch.enqueue(session, dispatch.score_send(settings, sid, attempt,
+                                                          queue=_queue(session, sid)))
             report.resent += 1
     return report

@@ -10,7 +10,18 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.models import ACTIVE_STATES, Benchmark, Method, Role, Score, State, Submission, User
+from app.models import (
+    ACTIVE_STATES,
+    HOUSE,
+    PARTICIPANT,
+    Benchmark,
+    Method,
+    Role,
+    Score,
+    State,
+    Submission,
+    User,
+)
 from app.models import utcnow as _now
 from app.services import benchmarks, dispatch, uploads
 from app.services.errors import Conflict, Forbidden, NotFound, QuotaExceeded, ServiceError, TooLarge
@@ -109,7 +120,7 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
 
 def create(session: Session, storage: Storage, settings: Settings, user: User,
            benchmark_name: str, staged: uploads.Staged, method_name: str | None = None,
-           publish: bool = False) -> tuple[Submission, Score]:
+           publish: bool = False, priority: int = PARTICIPANT) -> tuple[Submission, Score]:
     """Validate, store and queue one staged upload (the caller commits; sends after commit).
 
     Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge` or
@@ -129,7 +140,7 @@ def create(session: Session, storage: Storage, settings: Settings, user: User,
                      storage_key=key)
     session.add(sub)
     session.flush()
-    score = new_score(session, settings, sub, bench)
+    score = new_score(session, settings, sub, bench, priority)
     try:  # before commit: a row never lacks its file
         storage.put_file("uploads", key, staged.path)
     except StorageError as exc:  # full or unreachable: the caller rolls back, no quota
@@ -138,14 +149,15 @@ def create(session: Session, storage: Storage, settings: Settings, user: User,
 
 
 def new_score(session: Session, settings: Settings, sub: Submission, bench: Benchmark,
-              queue: str = dispatch.QUEUE_SCORE) -> Score:
+              priority: int = PARTICIPANT) -> Score:
+    """A queued score in the lane ``priority`` (:mod:`app.services.scheduler`)."""
     score = Score(submission_id=sub.id, state=State.queued, attempt=1,
                   evaluator_version=EVALUATOR_VERSION, protocol=PROTOCOL,
-                  benchmark_hash=bench.benchmark_hash, enqueued_at=_now())
+                  benchmark_hash=bench.benchmark_hash, enqueued_at=_now(), priority=priority)
     session.add(score)
     session.flush()
     dispatch.enqueue(session, dispatch.score_send(settings, score.id, score.attempt,
-                                                  queue=queue))
+                                                  queue=dispatch.queue_of_lane(priority)))
     return score
 
 
@@ -203,5 +215,5 @@ def rescore_all(session: Session, settings: Settings, benchmark_name: str) -> in
                Submission.id.not_in(done))
         .order_by(Method.is_baseline.desc(), Submission.id)).all()
     for sub in subs:
-        new_score(session, settings, sub, bench, queue=dispatch.QUEUE_RESCORE)
+        new_score(session, settings, sub, bench, priority=HOUSE)
     return len(subs)

@@ -173,7 +173,7 @@ def test_celery_configuration(tmp_path: Path) -> None:
     assert (c.task_ignore_result, c.task_serializer, list(c.accept_content)) == (
         True, "json", ["json"])
     assert c.worker_max_tasks_per_child == 50
-    assert {q.name for q in c.task_queues} == {"score", "rescore", "maintenance"}
+    assert {q.name for q in c.task_queues} == {"score", "rescore", "maintenance", "baselines"}
     assert {"featbench.score", "featbench.reap"} <= set(app.tasks)
     assert celery_config(s)["beat_schedule"]["reap"]["schedule"] == 60.0
     with pytest.raises(ConfigError, match="at least 1.5 x"):
@@ -200,7 +200,7 @@ def test_baseline_runs_submits_and_ranks(client) -> None:  # type: ignore[no-unt
             s.commit()
         [send] = rec.sent
         assert (send.name, send.args, send.queue) == ("featbench.run_baseline",
-                                                      (bench_id, "random-20"), "rescore")
+                                                      (bench_id, "random-20"), "baselines")
         assert tasks.run_baseline(ctx, bench_id, "random-20") == "submitted"
         score_send = rec.sent[-1]
         assert score_send.name == "featbench.score"
