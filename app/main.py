@@ -17,7 +17,7 @@ from app.api.docs import COMMON, errors
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.ratelimit import Limiter
-from app.schemas import Health
+from app.schemas import ErrorBody, Health
 from app.security import InvalidValue, SecurityHeaders, Unavailable, secure
 from app.services import dispatch
 from app.services import health as health_report
@@ -28,6 +28,11 @@ from app.web import mount as mount_portal
 from app.web.session import CookieMiddleware
 
 API = "/api/v1"
+NO_WORKER_DOC = {"model": ErrorBody, "description": "no worker that scores submissions is alive",
+                 "content": {"application/json": {"example": {"error": {
+                     "code": "no_worker", "message": "no worker is alive to score "
+                     "submissions; uploads are accepted and wait in the queue",
+                     "details": {"status": "degraded", "workers": {"alive": 0}}}}}}}
 MULTIPART_SLACK = 2**20  # form boundaries and fields around the file
 
 
@@ -71,12 +76,15 @@ def create_app(settings: Settings | None = None,
 
     @app.get(f"{API}/health", response_model=Health, tags=["health"],
              summary="Liveness, workers, queue depth and first-start progress",
-             responses={**errors(500), 503: {"model": Health, "description":
-                                              "degraded: no worker scoring submissions is alive"}})
+             responses={**errors(500), 503: NO_WORKER_DOC})
     def health() -> Response:
         body = health_cache.get(app.state.session_factory, settings, app.state.supervisor)
-        return JSONResponse(body, status_code=503 if body["status"] == "degraded" else 200,
-                            headers={"Cache-Control": "no-store"})
+        if body["status"] == "degraded":  # the error shape, the report in its details
+            resp = error(503, "no_worker", body["message"], **body)
+        else:
+            resp = JSONResponse(body)
+        resp.headers["Cache-Control"] = "no-store"
+        return resp
 
     app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, uploads.router,

@@ -98,7 +98,8 @@ class SubmissionPublic(BaseModel):
         "benchmark": "human", "track": "point-detection", "method": "harris3d-ring1",
         "size": 48213, "sha256": "9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08", "attempt": 1,
         "evaluator_version": "0.2.0", "protocol": "featbench-1",
-        "created_at": "2026-12-12T09:30:00+00:00", "rescorable": True}]})
+        "created_at": "2026-12-12T09:30:00+00:00", "rescorable": True,
+        "position": None, "stage": None, "progress": None, "report_url": "/submissions/12"}]})
     id: int
     status: str = Field(examples=["scored"])
     error: str | None = None
@@ -113,6 +114,14 @@ class SubmissionPublic(BaseModel):
     protocol: str
     created_at: str
     rescorable: bool = True
+    position: int | None = Field(default=None, description="while queued: 1 + the "
+                                 "submissions that will be scored before it (fair order)")
+    stage: str | None = Field(default=None, description="while running: what the worker "
+                              "reported last, e.g. 'shape 12 of 55'")
+    progress: dict[str, Any] | None = Field(default=None, description="while running: "
+                                            "{stage, done, total} from the worker")
+    report_url: str | None = Field(default=None, description="the portal's report page "
+                                   "(a path on this server)")
 
 
 class Quota(BaseModel):

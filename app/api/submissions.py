@@ -8,13 +8,15 @@ from fastapi import APIRouter, File, Form, UploadFile
 
 from app.api.deps import CurrentUser, Organiser, SessionDep, SettingsDep, StorageDep
 from app.api.docs import errors
+from app.models import State
 from app.schemas import (
     Quota,
     RescoreReport,
     SubmissionAccepted,
     SubmissionPublic,
 )
-from app.services import scores, submissions, uploads
+from app.services import scheduler, scores, submissions, uploads
+from app.services.baselines import describe
 
 router = APIRouter(tags=["submissions"])
 
@@ -41,12 +43,17 @@ def create_submission(user: CurrentUser, session: SessionDep, settings: Settings
 def _public(session: SessionDep, sub: submissions.Submission) -> SubmissionPublic:
     score = submissions.current_score(session, sub)
     assert score is not None
+    running = score.state == State.running
     return SubmissionPublic(
         id=sub.id, status=score.state, error=score.error, result=score.result,
         benchmark=sub.benchmark.name, track=sub.track, method=sub.method.name, size=sub.size,
         sha256=sub.sha256, attempt=score.attempt, evaluator_version=score.evaluator_version,
         protocol=score.protocol, created_at=sub.created_at.isoformat(),
-        rescorable=sub.storage_key is not None)
+        rescorable=sub.storage_key is not None,
+        position=scheduler.position(session, score),
+        stage=describe(score.progress or {}) if running else None,
+        progress=score.progress if running else None,
+        report_url=f"/submissions/{sub.id}")
 
 
 @router.get("/submissions", response_model=list[SubmissionPublic],

@@ -66,19 +66,23 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     except BenchmarkError as exc:
         print(f"featbench: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    show = not args.quiet and (sys.stderr.isatty() or os.environ.get("FEATBENCH_PROGRESS"))
-    if show:
-        from rich.console import Console
-        from rich.progress import Progress
+    from app.progress import Progress
 
-        with Progress(console=Console(stderr=True), transient=True) as prog:
-            task = prog.add_task(f"{entry.name}", total=n_shapes)
-            report = run_baseline(entry, args.benchmark, args.out, seed=args.seed,
-                                  cache_dir=default_cache_dir(args.cache), jobs=args.jobs,
-                                  progress=lambda _sid: prog.advance(task))
-    else:
+    bar = Progress(f"{entry.name} (shapes)", n_shapes) if not args.quiet else None
+    done = [0]
+
+    def on_shape(shape_id: str) -> None:
+        done[0] += 1
+        if bar is not None:
+            bar.update(done[0], detail=shape_id)
+
+    try:
         report = run_baseline(entry, args.benchmark, args.out, seed=args.seed,
-                              cache_dir=default_cache_dir(args.cache), jobs=args.jobs)
+                              cache_dir=default_cache_dir(args.cache), jobs=args.jobs,
+                              progress=on_shape)
+    finally:
+        if bar is not None:
+            bar.close()
     total = sum(report.seconds.values())
     mean_n = sum(report.n_features.values()) / max(len(report.n_features), 1)
     print(f"{entry.name}: {len(report.seconds)} shapes, mean {mean_n:.1f} features/shape, "

@@ -64,18 +64,24 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.poses and not args.null:
         print("error: --poses needs --null", file=sys.stderr)
         return 2
+    from app.progress import Progress
+
     t0 = time.perf_counter()
+    bar = Progress("building (shapes)") if not args.quiet else None
     try:
         report = build(args.out, null=args.null, poses=args.poses, name=args.name,
                        classes=_classes(args.classes), seed=args.seed,
                        vertex_order=args.vertex_order, previews=not args.no_previews,
-                       progress=not args.quiet)
+                       on_shape=(lambda d, t, sid: bar.update(d, t, sid)) if bar else None)
     except (QAError, RuntimeError) as exc:  # QA failure or a recipe that found no solution
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if bar is not None:
+            bar.close()
     n = len(report.seconds)
     print(f"built {report.root}: {n} transformed shapes in {time.perf_counter() - t0:.1f} s")
     return 0

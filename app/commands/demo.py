@@ -29,6 +29,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import numpy as np
 
     from app.commands.scoring import cmd_evaluate
+    from app.progress import Progress
     from evaluation.io.benchmark import BenchmarkDir
     from evaluation.io.formats import write_bundle
 
@@ -38,7 +39,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         from evaluation.datasets import build
 
         print(f"building the built-in benchmark into {bdir} (once) ...", file=sys.stderr)
-        build(bdir, progress=sys.stderr.isatty())
+        with Progress("building the benchmark (shapes)") as bar:
+            build(bdir, on_shape=lambda d, t, sid: bar.update(d, t, sid))
     bench = BenchmarkDir(bdir)
     rng = np.random.default_rng(0)
     out = home / "demo"
@@ -51,10 +53,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
                            points=pts)
     else:
         regs = {}
-        for s in bench.manifest.shapes:
-            shape = bench.load_shape(s.id)
-            centres = rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
-            regs[s.id] = [_ring_region(shape, int(c)) for c in centres]
+        shapes = bench.manifest.shapes
+        with Progress("making random regions (shapes)", len(shapes)) as bar:
+            for k, s in enumerate(shapes):
+                bar.update(k, detail=s.id)
+                shape = bench.load_shape(s.id)
+                centres = rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
+                regs[s.id] = [_ring_region(shape, int(c)) for c in centres]
+            bar.update(len(shapes))
         sub = write_bundle(out / f"random-regions-{n}.zip", "region-detection",
                            f"random-regions-{n}", regions=regs)
     print(f"demo submission: {sub}", file=sys.stderr)

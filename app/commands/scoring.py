@@ -75,48 +75,41 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 class _ProgressBar:
-    """rich progress on stderr: null-side balls, then one step per transformed shape."""
+    """Evaluation progress on stderr (:class:`app.progress.Progress`: a bar on a terminal,
+    periodic lines otherwise): the null side's geodesic balls, then one step per shape."""
 
     def __init__(self, enabled: bool):
-        self.enabled = enabled and sys.stderr.isatty() or os.environ.get("FEATBENCH_PROGRESS")
-        self._p: Any = None
-        self._balls = self._shapes = None
+        self.enabled = enabled
+        self._balls: Any = None
+        self._shapes: Any = None
 
     def __enter__(self) -> _ProgressBar:
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-            )
-
-            self._p = Progress(TextColumn("{task.description}"), BarColumn(),
-                               MofNCompleteColumn(), TimeElapsedColumn(),
-                               console=Console(stderr=True), transient=True)
-            self._p.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._p is not None:
-            self._p.stop()
+        for p in (self._balls, self._shapes):
+            if p is not None:
+                p.close()
 
     def __call__(self, event: str, **info: Any) -> None:
-        if self._p is None:
+        if not self.enabled:
             return
+        from app.progress import Progress
+
         if event == "null":
-            self._balls = self._p.add_task(
-                f"geodesic balls of {info['n_features']} features on {info['null_id']}",
-                total=None)
+            if self._balls is not None:
+                self._balls.close()
+            self._balls = Progress(f"null side: geodesic balls of {info.get('n_features', '?')} "
+                                   f"features on {info['null_id']}")
         elif event == "balls" and self._balls is not None:
-            self._p.update(self._balls, total=info["total"], completed=info["done"])
+            self._balls.update(info["done"], info["total"])
         elif event == "shape":
+            if self._balls is not None:
+                self._balls.close()
+                self._balls = None
             if self._shapes is None:
-                self._shapes = self._p.add_task("scoring shapes", total=info["total"])
-            self._p.update(self._shapes, completed=info["done"],
-                           description=f"scoring {info['shape_id']}")
+                self._shapes = Progress("scoring shapes", info["total"])
+            self._shapes.update(info["done"], info["total"], info["shape_id"])
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

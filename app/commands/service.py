@@ -12,12 +12,13 @@ from pathlib import Path
 from typing import Any
 
 TERMINAL = ("scored", "failed", "cancelled")
+CONFIG_HELP = "FEATBENCH_CONFIG or ~/.config/featbench/config.toml: server = \"URL\", token = \"...\""
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = sub.add_parser("serve", help="run the service (embedded default: no configuration)")
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    s.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
     s.add_argument("--no-worker", action="store_true",
                    help="do not start the embedded worker (FEATBENCH_EMBEDDED_WORKER=0)")
     s.add_argument("--no-build", action="store_true",
@@ -58,15 +59,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     ua.add_argument("--organiser", action="store_true", help="with the organiser role")
     ua.set_defaults(func=cmd_user_add)
 
-    c = sub.add_parser("submit", help="upload a submission to a server and wait for its score")
-    c.add_argument("submission", metavar="SUBMISSION")
-    c.add_argument("--server", required=True, metavar="URL")
-    c.add_argument("--token", required=True)
+    c = sub.add_parser(
+        "submit", help="upload a submission to a server and wait for its score",
+        description="Upload SUBMISSION, then follow it (queue position, the worker's stage) "
+        "until it is scored; prints the table and the report URL. The server and token "
+        "come from --server/--token, else FEATBENCH_SERVER/FEATBENCH_TOKEN, else the config "
+        f"file ({CONFIG_HELP}); keep the token out of the command line.")
+    c.add_argument("submission", metavar="SUBMISSION", help="the submission zip")
+    c.add_argument("--server", metavar="URL",
+                   help="the service, e.g. http://127.0.0.1:8000 (default FEATBENCH_SERVER "
+                   "or the config file's server)")
+    c.add_argument("--token", help="API token (default FEATBENCH_TOKEN or the config file's "
+                   "token; a token on the command line shows in shell history and ps)")
     c.add_argument("--benchmark", metavar="NAME", help="default: the server's only benchmark")
     c.add_argument("--method", help="method name (default: the bundle manifest's)")
     c.add_argument("--publish", action="store_true", help="show the method on the board")
-    c.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait for the score")
-    c.add_argument("--no-wait", action="store_true")
+    c.add_argument("--timeout", type=float, default=3600.0,
+                   help="seconds to wait for the score (default 3600)")
+    c.add_argument("--no-wait", action="store_true",
+                   help="print the id and return once the upload is accepted")
+    c.add_argument("--quiet", action="store_true", help="no progress lines, only the result")
     c.add_argument("--resumable-above", type=int, default=100 * 2**20, metavar="BYTES",
                    help="use a resumable upload session above this size (default 100 MiB)")
     c.set_defaults(func=cmd_submit)
@@ -316,8 +328,13 @@ def cmd_worker(args: argparse.Namespace) -> int:
 def submit(server: str, token: str, path: str | Path, benchmark: str | None = None,
            method: str | None = None, publish: bool = False, timeout: float = 3600.0,
            wait: bool = True, poll_s: float = 1.0,
-           resumable_above: int = 100 * 2**20) -> dict[str, Any]:
-    """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal."""
+           resumable_above: int = 100 * 2**20,
+           on_update: Any = None) -> dict[str, Any]:
+    """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal.
+
+    ``on_update(body)`` is called with each polled status (``status``, ``position``,
+    ``stage``) while waiting.
+    """
     import httpx
 
     base = server.rstrip("/") + "/api/v1"
@@ -343,9 +360,70 @@ def submit(server: str, token: str, path: str | Path, benchmark: str | None = No
         deadline = time.monotonic() + timeout
         while True:
             body = http.get(f"{base}/submissions/{sid}").raise_for_status().json()
+            if on_update is not None:
+                on_update(body)
             if not wait or body["status"] in TERMINAL or time.monotonic() > deadline:
                 return body
             time.sleep(poll_s)
+
+
+def client_config(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """(server, token) from the flags, else the environment, else the config file."""
+    import os
+    import tomllib
+
+    server, token = args.server, args.token
+    path = Path(os.environ.get("FEATBENCH_CONFIG") or
+                Path.home() / ".config" / "featbench" / "config.toml")
+    conf: dict[str, Any] = {}
+    if (not server and not os.environ.get("FEATBENCH_SERVER")) or \
+            (not token and not os.environ.get("FEATBENCH_TOKEN")):
+        try:
+            with open(path, "rb") as f:
+                conf = tomllib.load(f)
+        except FileNotFoundError:
+            pass
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise SystemExit(f"featbench: cannot read {path}: {exc}") from exc
+        if conf.get("token") and path.stat().st_mode & 0o077:
+            print(f"featbench: warning: {path} holds a token and is readable by others "
+                  f"(chmod 600 {path})", file=sys.stderr)
+    server = server or os.environ.get("FEATBENCH_SERVER") or conf.get("server")
+    token = token or os.environ.get("FEATBENCH_TOKEN") or conf.get("token")
+    return server, token
+
+
+class _Follow:
+    """Prints a submission's state changes: queued (position), running (stage), done."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.last: tuple[Any, ...] | None = None
+        self.last_at = 0.0
+        self.t0 = time.monotonic()
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, body: dict[str, Any]) -> None:
+        if self.quiet:
+            return
+        status, pos, stage = body["status"], body.get("position"), body.get("stage")
+        key = (status, pos, stage)
+        now = time.monotonic()
+        if key == self.last:
+            return
+        same_phase = self.last is not None and self.last[:2] == key[:2] and \
+            (self.last[2] or "").split(" ")[0] == (stage or "").split(" ")[0]
+        if same_phase and now - self.last_at < (1 if self.tty else 10):
+            return  # "shape 4 of 55" after "shape 3 of 55": at most every 1 s (10 s in logs)
+        self.last, self.last_at = key, now
+        t = f"{now - self.t0:5.0f} s"
+        if status == "queued":
+            line = f"submission {body['id']}: queued, position {pos}"
+        elif status == "running":
+            line = f"submission {body['id']}: running" + (f", {stage}" if stage else "")
+        else:
+            line = f"submission {body['id']}: {status}"
+        print(f"[{t}] {line}", file=sys.stderr, flush=True)
 
 
 def _upload_resumable(http: Any, base: str, path: Path, benchmark: str, method: str | None,
@@ -391,9 +469,14 @@ def _upload_resumable(http: Any, base: str, path: Path, benchmark: str, method: 
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
-    body = submit(args.server, args.token, args.submission, args.benchmark, args.method,
+    server, token = client_config(args)
+    if not server or not token:
+        print("featbench submit: no server or token; pass --server/--token, set "
+              f"FEATBENCH_SERVER/FEATBENCH_TOKEN or write {CONFIG_HELP}", file=sys.stderr)
+        return 2
+    body = submit(server, token, args.submission, args.benchmark, args.method,
                   args.publish, args.timeout, wait=not args.no_wait,
-                  resumable_above=args.resumable_above)
+                  resumable_above=args.resumable_above, on_update=_Follow(args.quiet))
     status = body.get("status")
     if status == "rejected":
         err = body.get("error", {})
@@ -402,14 +485,18 @@ def cmd_submit(args: argparse.Namespace) -> int:
             print(f"  {p.get('shape_id') or ''} {p.get('file') or ''}:{p.get('line') or ''} "
                   f"{p.get('code')}: {p.get('message')}", file=sys.stderr)
         return 2
-    print(f"submission {body['id']}: {status}", file=sys.stderr)
+    report = server.rstrip("/") + body.get("report_url", f"/submissions/{body['id']}")
     if status == "scored":
         from app.commands.scoring import _print_table
 
-        _print_table(body["result"], "terminal")
+        result = dict(body["result"])
+        result["method"] = body.get("method") or result.get("method")  # --method's name
+        _print_table(result, "terminal")
+        print(f"report: {report}")
         return 0
     if status == "failed":
         print(f"error: {body.get('error')}", file=sys.stderr)
+        print(f"report: {report}", file=sys.stderr)
         return 1
-    print(json.dumps({"id": body["id"], "status": status}))
+    print(json.dumps({"id": body["id"], "status": status, "report_url": report}))
     return 0 if args.no_wait else 1

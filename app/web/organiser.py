@@ -21,7 +21,7 @@ from sqlalchemy import func, select
 from app.api.deps import SessionDep, SettingsDep
 from app.db import get_row
 from app.models import Benchmark, Method, Score, Submission, User, utcnow
-from app.services import submissions
+from app.services import baselines, submissions
 from app.services.errors import NotFound
 from app.web.pages import TRACK_LABELS
 from app.web.session import CsrfChecked, WebOrganiser
@@ -54,7 +54,8 @@ def overview(request: Request, db: SessionDep, user: WebOrganiser,
     for b in db.scalars(select(Benchmark).order_by(Benchmark.name, Benchmark.version.desc())):
         n_subs = db.scalar(select(func.count()).select_from(Submission)
                            .where(Submission.benchmark_id == b.id)) or 0
-        benches.append({"row": b, "n_submissions": n_subs, "progress": _progress(db, b)})
+        benches.append({"row": b, "n_submissions": n_subs, "progress": _progress(db, b),
+                        "baselines": baselines.overview(db, b) if b.is_active else None})
     methods: list[dict[str, Any]] = []
     for m, owner in db.execute(select(Method, User).join(User, User.id == Method.owner_id)
                                .order_by(Method.track, Method.name)).all():

@@ -21,7 +21,7 @@ from sqlalchemy import select
 from app.api.deps import SessionDep, SettingsDep, StorageDep
 from app.db import get_row
 from app.models import Benchmark, Method, Score, Submission, User
-from app.services import benchmarks, leaderboards
+from app.services import baselines, benchmarks, leaderboards
 from app.services.errors import NotFound
 from app.web import leaderboard, report
 from app.web.pages import TRACK_LABELS, class_label, class_order, method_visible, num
@@ -71,7 +71,8 @@ def home(request: Request, db: SessionDep, user: OptionalWebUser) -> HTMLRespons
         man = benchmarks.manifest_of(bench)
         benches.append({"row": bench, "manifest": man,
                         "classes": [class_label(c) for c in class_order(man.classes)],
-                        "boards": _boards(db, bench, HOME_TOP)})
+                        "boards": _boards(db, bench, HOME_TOP),
+                        "baselines": baselines.overview(db, bench)})
     return render(request, "public/home.html", benches=benches)
 
 

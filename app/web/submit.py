@@ -14,13 +14,14 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, File, Form, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, SettingsDep, StorageDep
 from app.db import get_row
-from app.models import Method, Score, State, Submission, UploadSession, User, utcnow
-from app.services import benchmarks, methods, submissions, upload_sessions, uploads
+from app.models import Method, State, Submission, UploadSession, User, utcnow
+from app.services import benchmarks, methods, scheduler, submissions, upload_sessions, uploads
+from app.services.baselines import describe
 from app.services.errors import Conflict, ServiceError
 from app.storage import Storage
 from app.web.session import WebUser, verify_csrf, verify_csrf_header
@@ -162,13 +163,6 @@ def submit(request: Request, session: SessionDep, settings: SettingsDep, storage
 # --- my submissions ------------------------------------------------------------------------
 
 
-def _queue_position(session: Session, score: Score) -> int:
-    """1 + the queued scores ahead of this one (FIFO by id on every queue)."""
-    ahead = session.scalar(select(func.count(Score.id)).where(Score.state == State.queued,
-                                                              Score.id < score.id)) or 0
-    return ahead + 1
-
-
 def status_of(session: Session, sub: Submission) -> dict[str, Any]:
     """What the page shows for one submission (also the JSON the page polls)."""
     score = submissions.current_score(session, sub)
@@ -178,13 +172,16 @@ def status_of(session: Session, sub: Submission) -> dict[str, Any]:
         "method": sub.method.name, "method_public": sub.method.is_public,
         "created_at": sub.created_at.isoformat(), "rescorable": sub.storage_key is not None,
         "attempt": score.attempt if score else 1, "error": None, "headline": None,
-        "kappa": None, "position": None, "running_s": None, "report_url": None}
+        "kappa": None, "position": None, "running_s": None, "report_url": None,
+        "stage": None, "progress": None}
     if score is None:
         return out
     if state == State.queued:
-        out["position"] = _queue_position(session, score)
+        out["position"] = scheduler.position(session, score)
     elif state == State.running and score.started_at is not None:
         out["running_s"] = round((utcnow() - score.started_at).total_seconds())
+        out["stage"] = describe(score.progress or {})
+        out["progress"] = score.progress
     elif state == State.scored:
         out.update(headline=score.headline, kappa=score.kappa, report_url=report_url(sub.id))
     elif state == State.failed:

@@ -26,7 +26,8 @@ def _count(client: TestClient, model: type) -> int:
 
 
 def test_health_and_error_shape(client: TestClient) -> None:
-    assert client.get("/api/v1/health").json() == {"status": "ok"}
+    h = client.get("/api/v1/health").json()
+    assert (h["status"], h["workers"]["alive"], h["queue"]["participants_queued"]) == ("ok", 0, 0)
     r = client.get("/api/v1/benchmarks/nope")
     assert r.status_code == 404
     assert r.json() == {"error": {"code": "not_found", "message": "no benchmark named 'nope'",

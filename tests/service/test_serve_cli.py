@@ -61,7 +61,7 @@ def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submissi
         deadline = time.monotonic() + 60
         while True:
             try:
-                if httpx.get(f"{base}/health", timeout=2).json() == {"status": "ok"}:
+                if httpx.get(f"{base}/health", timeout=2).json().get("status") == "ok":
                     break
             except httpx.HTTPError:
                 pass

@@ -26,7 +26,8 @@
       p.setAttribute("aria-label", "scoring submission " + s.id);
       td.appendChild(p);
       td.appendChild(document.createTextNode(" "));
-      td.appendChild(text("span", "detail", "for " + (s.running_s || 0) + " s" +
+      td.appendChild(text("span", "detail", (s.stage ? s.stage + ", " : "") +
+        "for " + (s.running_s || 0) + " s" +
         (s.attempt > 1 ? ", attempt " + s.attempt : "")));
     } else if (s.status === "scored") {
       var parts = [];
