@@ -80,7 +80,8 @@ def create_app(settings: Settings | None = None,
     def health() -> Response:
         body = health_cache.get(app.state.session_factory, settings, app.state.supervisor)
         if body["status"] == "degraded":  # the error shape, the report in its details
-            resp = error(503, "no_worker", body["message"], **body)
+            resp = JSONResponse({"error": {"code": "no_worker", "message": body["message"],
+                                           "details": body}}, status_code=503)
         else:
             resp = JSONResponse(body)
         resp.headers["Cache-Control"] = "no-store"

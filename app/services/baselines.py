@@ -182,7 +182,8 @@ def overview(session: Session, bench: Benchmark) -> dict[str, Any]:
     latest: dict[str, str] = {}
     running_scores: list[dict[str, Any]] = []
     for name, state, progress in session.execute(
-            select(Method.name, Score.state, Score.progress).join(Submission)
+            select(Method.name, Score.state, Score.progress).select_from(Score)
+            .join(Submission, Submission.id == Score.submission_id)
             .join(Method, Method.id == Submission.method_id)
             .where(Method.is_baseline.is_(True), Submission.benchmark_id == bench.id,
                    Score.evaluator_version == EVALUATOR_VERSION,

@@ -56,10 +56,11 @@ class Live:
     log_path: Path
     workers: list[subprocess.Popen[bytes]]
 
-    def start_worker(self, **env: str) -> subprocess.Popen[bytes]:
+    def start_worker(self, queues: str = dispatch.DEFAULT_WORKER_QUEUES,
+                     **env: str) -> subprocess.Popen[bytes]:
         log = open(self.log_path, "ab")  # noqa: SIM115 (the child writes it)
         proc = local.start(self.settings, beat=False, loglevel="info", log=log,
-                           extra_env={k.upper(): v for k, v in env.items()})
+                           extra_env={k.upper(): v for k, v in env.items()}, queues=queues)
         log.close()
         self.workers.append(proc)
         return proc
