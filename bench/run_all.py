@@ -43,6 +43,7 @@ SUITE: dict[str, tuple[str, list[str], list[str]]] = {
     "api": ("bench_api.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "upload": ("bench_upload.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "scaling": ("bench_scaling.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
+    "first_start": ("bench_first_start.py", ["--json", "{json}"], ["--json", "{json}"]),
 }
 #: Output lines kept in the summary: medians, ratios, goals, speed-ups, memory, totals.
 KEY = re.compile(r"median|ratio|speed-up|goal|RSS|total|req/s|growth|wall|MB/s|equal|^\| ",

@@ -246,6 +246,8 @@ def uvicorn_server(app: Any, host: str, port: int) -> Any:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    import threading
+
     from app.config import get_settings
     from app.main import create_app
     from worker import local
@@ -258,19 +260,35 @@ def cmd_serve(args: argparse.Namespace) -> int:
               " (is another server running? pass --port)", file=sys.stderr)
         return 1
     _prepare(settings)
-    builder = None
-    if settings.build_default_benchmark and not args.no_build and not _has_benchmark(settings):
-        builder = _start_first_build(settings)
-    elif settings.seed_baselines:  # and again after an evaluator upgrade (B6); deduplicated
-        from app.services import dispatch
+    first_build = (settings.build_default_benchmark and not args.no_build
+                   and not _has_benchmark(settings))
+    if first_build:
+        from app.services import first_start
 
-        dispatch.prepare_broker(settings)
-        n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
-        if n:
-            print(f"queued {n} baseline run(s) for the house worker", file=sys.stderr)
-    supervisor = None
-    if settings.embedded_worker and not args.no_worker:
-        supervisor = local.Supervisor(settings).start()
+        first_start.write_status(settings, state="starting", done=0,
+                                 total=first_start.default_total())
+    app = create_app(settings)
+    server = uvicorn_server(app, args.host, args.port)
+    started: dict[str, Any] = {}
+
+    def after_start() -> None:
+        """Workers, the first build and the baselines once the server answers, so they do
+        not compete with its start for the CPU."""
+        while not server.started and not server.should_exit:
+            time.sleep(0.05)
+        if server.should_exit:
+            return
+        if first_build:
+            started["builder"] = _start_first_build(settings)
+        elif settings.seed_baselines:  # and again after an evaluator upgrade (B6); deduplicated
+            from app.services import dispatch
+
+            dispatch.prepare_broker(settings)
+            n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
+            if n:
+                print(f"queued {n} baseline run(s) for the house worker", file=sys.stderr)
+        if settings.embedded_worker and not args.no_worker:
+            started["supervisor"] = app.state.supervisor = local.Supervisor(settings).start()
 
     def _exit(signum: int, _frame: Any) -> None:
         raise SystemExit(128 + signum)
@@ -279,22 +297,25 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # embedded workers and the first build are stopped too.
     signal.signal(signal.SIGTERM, _exit)
     signal.signal(signal.SIGINT, _exit)
+    starter = threading.Thread(target=after_start, name="serve-start", daemon=True)
     try:
-        app = create_app(settings)
-        app.state.supervisor = supervisor
         # Everything imported or built so far (numpy, scipy, trimesh, the app) lives for the
         # whole process: keep it out of the collector's generations, so that full collections
         # under load stay short instead of walking the whole heap (the API's p99 tail).
         gc.collect()
         gc.freeze()
         print(f"featbench serve: listening on http://{args.host}:{args.port}", file=sys.stderr)
-        uvicorn_server(app, args.host, args.port).run(sockets=[sock])
+        starter.start()
+        server.run(sockets=[sock])
     finally:
+        server.should_exit = True
+        starter.join(timeout=30)
+        builder = started.get("builder")
         if builder is not None and builder.poll() is None:
             builder.terminate()
             builder.wait(10)
-        if supervisor is not None:
-            supervisor.stop()
+        if started.get("supervisor") is not None:
+            started["supervisor"].stop()
         sock.close()
     return 0
 

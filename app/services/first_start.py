@@ -74,6 +74,13 @@ def preparing(settings: Settings) -> dict[str, Any] | None:
                                                       "failed") else None
 
 
+def default_total() -> int:
+    """Transformed shapes of the built-in benchmark (classes x strengths)."""
+    from evaluation.protocol import DEFAULT_CLASSES, STRENGTHS
+
+    return len(DEFAULT_CLASSES) * len(STRENGTHS)
+
+
 def run(settings: Settings) -> int:
     """Build, register and queue the baselines; the status file says how far it got."""
     from app.commands.service import queue_baselines, register_dir
@@ -100,7 +107,8 @@ def run(settings: Settings) -> int:
                 last[0] = now
 
         try:
-            write_status(settings, state="building", done=0, total=None)
+            write_status(settings, state="building", done=0, total=default_total(),
+                         shape="the null shape")
             build(out, on_shape=on_shape)
             write_status(settings, state="registering")
             row = register_dir(settings, out)
