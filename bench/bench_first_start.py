@@ -7,9 +7,10 @@ workers) on a fresh ``FEATBENCH_HOME`` and measures, against the real server:
 - the first-start build's progress as ``/health`` reports it, and when the benchmark is
   registered;
 - a participant's point-detection submission (random 400 vertices per shape) uploaded
-  ``--submit-after`` seconds after the start (or as soon as the benchmark exists, if later):
-  seconds from upload to scored, the queue positions and stages it went through, and the
-  baselines' state at that moment (how many scored, which are running);
+  ``--submit-after`` seconds after the start (or as soon as the benchmark exists, if later),
+  and a second one a minute after the benchmark exists (the house worker is then deep in
+  the baselines): seconds from upload to scored, the queue positions and stages each went
+  through, and the baselines' state at that moment (how many scored, which are running);
 
 then stops the server.  Prints the figures (and writes them with ``--json``).
 
@@ -121,50 +122,60 @@ def main() -> int:
                for s in bench.manifest.shapes}
         zpath = write_bundle(work / "participant.zip", "point-detection",
                              f"participant-random-{args.features}", points=pts)
-        wait = args.submit_after - since()
-        if wait > 0:
-            time.sleep(wait)
         auth = {"Authorization": f"Bearer {token}"}
-        fig["upload_at_s"] = since()
-        t_up = time.monotonic()
-        with open(zpath, "rb") as f:
-            r = http.post("/api/v1/submissions", headers=auth,
-                          data={"benchmark": bench.manifest.name},
-                          files={"file": (zpath.name, f, "application/zip")})
-        assert r.status_code == 202, r.text
-        sid = r.json()["id"]
-        seen: list[str] = []
-        while True:
-            body = http.get(f"/api/v1/submissions/{sid}", headers=auth).json()
-            what = body["status"] + (f" position {body['position']}" if body.get("position")
-                                     else "") + (f" ({body['stage']})" if body.get("stage")
-                                                 else "")
-            if not seen or seen[-1] != what:
-                seen.append(what)
-                print(f"  {time.monotonic() - t_up:6.1f} s after upload: {what}", flush=True)
-            if body["status"] in ("scored", "failed", "cancelled"):
-                break
-            if time.monotonic() - t_up > args.timeout:
-                raise SystemExit("the submission was not scored in time")
-            time.sleep(0.25)
-        fig["upload_to_scored_s"] = round(time.monotonic() - t_up, 1)
-        fig["status"] = body["status"]
-        fig["kappa"] = body["result"]["summary"].get("kappa") if body.get("result") else None
-        fig["states_seen"] = seen
-        h = http.get("/api/v1/health").json()
-        fig["health_at_scored"] = h.get("error", {}).get("details", h)
-        home_html = http.get("/").text
-        start = home_html.find("Baselines ")
-        fig["home_baselines_line"] = (" ".join(home_html[start:start + 400].split())
-                                      .split("</strong>")[0].replace("<strong>", "")
-                                      if start >= 0 else None)
+
+        def one(label: str, at_s: float) -> dict[str, object]:
+            wait = at_s - since()
+            if wait > 0:
+                time.sleep(wait)
+            out: dict[str, object] = {"upload_at_s": since()}
+            t_up = time.monotonic()
+            with open(zpath, "rb") as f:
+                r = http.post("/api/v1/submissions", headers=auth,
+                              data={"benchmark": bench.manifest.name},
+                              files={"file": (zpath.name, f, "application/zip")})
+            assert r.status_code == 202, r.text
+            sid = r.json()["id"]
+            seen: list[str] = []
+            while True:
+                body = http.get(f"/api/v1/submissions/{sid}", headers=auth).json()
+                what = body["status"] + (f" position {body['position']}" if body.get("position")
+                                         else "") + (f" ({body['stage']})" if body.get("stage")
+                                                     else "")
+                if not seen or seen[-1] != what:
+                    seen.append(what)
+                    print(f"  [{label}] {time.monotonic() - t_up:6.1f} s after upload: {what}",
+                          flush=True)
+                if body["status"] in ("scored", "failed", "cancelled"):
+                    break
+                if time.monotonic() - t_up > args.timeout:
+                    raise SystemExit("the submission was not scored in time")
+                time.sleep(0.25)
+            out["upload_to_scored_s"] = round(time.monotonic() - t_up, 1)
+            out["status"] = body["status"]
+            out["kappa"] = body["result"]["summary"].get("kappa") if body.get("result") else None
+            out["states_seen"] = seen
+            h = http.get("/api/v1/health").json()
+            out["health_at_scored"] = h.get("error", {}).get("details", h)
+            home_html = http.get("/").text
+            start = home_html.find("Baselines ")
+            line = " ".join(home_html[start:start + 600].split()) if start >= 0 else ""
+            out["home_baselines_line"] = (line.split("</p>")[0].replace("<strong>", "")
+                                          .replace("</strong>", "").split("<span")[0]
+                                          if line else None)
+            q = out["health_at_scored"].get("queue", {})  # type: ignore[union-attr]
+            print(f"[{label}] uploaded {out['upload_at_s']} s after start; {out['status']} "
+                  f"after {out['upload_to_scored_s']} s (kappa {out['kappa']}); at that "
+                  f"moment the home page said: {out['home_baselines_line']} (baseline runs "
+                  f"running {q.get('baseline_runs_running')}, queued "
+                  f"{q.get('baseline_runs_queued')}); load {os.getloadavg()[0]:.2f}",
+                  flush=True)
+            return out
+
+        first = one("first", args.submit_after)
+        fig.update(first)  # the headline figures are the first submission's
+        fig["second"] = one("second", float(fig["benchmark_ready_s"]) + 60.0)  # type: ignore[arg-type]
         fig["load_after"] = [round(x, 2) for x in os.getloadavg()]
-        q = fig["health_at_scored"].get("queue", {})  # type: ignore[union-attr]
-        print(f"uploaded {fig['upload_at_s']} s after start; {fig['status']} after "
-              f"{fig['upload_to_scored_s']} s (kappa {fig['kappa']}); at that moment: "
-              f"{fig['home_baselines_line']}; baseline runs running "
-              f"{q.get('baseline_runs_running')}, queued {q.get('baseline_runs_queued')}; "
-              f"load {fig['load_before']} -> {fig['load_after']}", flush=True)
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -175,9 +186,14 @@ def main() -> int:
         log.close()
         if args.json:
             Path(args.json).write_text(json.dumps(fig, indent=1))
-    ok = fig.get("first_answer_s", 1e9) <= 10 and fig.get("status") == "scored" and \
-        fig.get("upload_to_scored_s", 1e9) <= 60  # type: ignore[operator]
-    print(f"goal (first answer <= 10 s, scored <= 60 s after upload): "
+    second = fig.get("second") or {}
+    ok = fig.get("first_answer_s", 1e9) <= 10 and all(  # type: ignore[operator]
+        f.get("status") == "scored" and f.get("upload_to_scored_s", 1e9) <= 60  # type: ignore[union-attr,operator]
+        for f in (fig, second))
+    print(f"first HTTP answer {fig.get('first_answer_s')} s; benchmark ready "
+          f"{fig.get('benchmark_ready_s')} s; upload -> scored {fig.get('upload_to_scored_s')} s "
+          f"and {second.get('upload_to_scored_s')} s (total)")  # type: ignore[union-attr]
+    print(f"goal (first answer <= 10 s, each scored <= 60 s after upload): "
           f"{'met' if ok else 'NOT met'}")
     return 0 if ok else 1
 

@@ -46,6 +46,9 @@ class Beats:
                 s.add(WorkerBeat(hostname=self.key, pid=os.getpid(), started_at=now,
                                  **values))
             s.commit()
+        # no connection stays open between beats, so none is inherited by a pool process
+        # forked meanwhile
+        self.engine.dispose()
 
     def _run(self) -> None:
         while True:
