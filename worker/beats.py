@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import threading
 from typing import Any
 
@@ -21,6 +22,19 @@ from app.db import make_engine, make_session_factory
 from app.models import WorkerBeat, utcnow
 
 log = logging.getLogger("featbench.worker")
+
+#: worker.local.PARENT_ENV (not imported: worker.local imports the app's dispatch module).
+PARENT_ENV = "FEATBENCH_EMBEDDED_PARENT"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 #: Seconds between two beats; /health counts a worker alive within 3 x this.
 WORKER_BEAT_S = 5.0
@@ -51,7 +65,12 @@ class Beats:
         self.engine.dispose()
 
     def _run(self) -> None:
+        parent = os.environ.get(PARENT_ENV)
         while True:
+            if parent and not _alive(int(parent)):
+                log.warning("featbench serve (pid %s) is gone: stopping this worker", parent)
+                os.kill(os.getpid(), signal.SIGTERM)  # warm shutdown
+                return
             try:
                 self.beat()
             except Exception:  # the database may be down for a while; try again

@@ -78,6 +78,10 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
 
 log = logging.getLogger("featbench.serve")
 
+#: Set in a supervised worker's environment: the pid of ``featbench serve``; the worker
+#: shuts itself down when that process is gone (``worker.beats``), so no worker outlives
+#: a server that was killed.
+PARENT_ENV = "FEATBENCH_EMBEDDED_PARENT"
 #: CPU priority of the house worker relative to the participants' (``nice`` increment).
 HOUSE_NICE = 10
 #: Restart delays after a worker died: doubled after each quick death, up to the maximum.
@@ -120,7 +124,8 @@ class Supervisor:
 
     def _spawn(self, slot: Slot) -> None:
         slot.proc = start(self.settings, beat=slot.beat, queues=slot.queues,
-                          hostname=f"{slot.name}@%h", nice=slot.nice, loglevel=self.loglevel)
+                          hostname=f"{slot.name}@%h", nice=slot.nice, loglevel=self.loglevel,
+                          extra_env={PARENT_ENV: str(os.getpid())})
         slot.started = time.monotonic()
 
     def start(self) -> Supervisor:
@@ -161,11 +166,19 @@ class Supervisor:
                  "pid": s.proc.pid if s.proc is not None and s.proc.poll() is None else None}
                 for s in self.slots]
 
-    def stop(self) -> None:
+    def stop(self, timeout: float = 20.0) -> None:
+        """Warm shutdown of every worker at once (SIGTERM), then SIGKILL of the late ones."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
         with self._lock:
-            for slot in self.slots:
-                if slot.proc is not None:
-                    stop(slot.proc)
+            procs = [s.proc for s in self.slots if s.proc is not None and s.proc.poll() is None]
+            for proc in procs:
+                proc.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + timeout
+            for proc in procs:
+                try:
+                    proc.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(5)
