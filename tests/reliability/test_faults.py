@@ -362,13 +362,16 @@ def test_task_past_its_time_limit_fails_with_a_reason_and_is_refunded(  # type: 
 
 def test_racing_claims_and_a_worker_presumed_dead(make_cluster, pg_db, make_submission) -> None:  # type: ignore[no-untyped-def]
     """Eight threads run the same (score, attempt) at once: one scores.  A worker whose
-    heartbeat was declared stale cannot write over the newer attempt (L1 fencing)."""
+    heartbeat was declared stale cannot write over the newer attempt (L1 fencing).
+
+    (A message is a slot of its lane: duplicates would claim any other queued score of the
+    lane, so the second submission is queued after the race.)"""
     from app.models import utcnow
     from app.services import scores
 
     c = make_cluster(pg_db, **ROOMY)
     h = signup(c.client, "a@x.org")
-    first, second = _submit(c, h, make_submission, 2)
+    [first] = _submit(c, h, make_submission, 1)
     ctx = tasks.Context(c.settings)
     ctx.sender = Recorder()
     try:
@@ -387,6 +390,7 @@ def test_racing_claims_and_a_worker_presumed_dead(make_cluster, pg_db, make_subm
             t.join(60)
         assert sorted(out) == ["noop"] * 7 + ["scored"]
 
+        [second] = _submit(c, h, make_submission, 1, first_seed=7)
         late = c.score_of(second).id
         with ctx.session() as s:  # attempt 1 claimed, then its heartbeat stops
             assert scores.claim(s, late, 1, c.score_of(second).evaluator_version,

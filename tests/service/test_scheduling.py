@@ -217,3 +217,25 @@ def test_serve_on_a_busy_port_fails_before_queueing_anything(
         assert conn.scalar(sa.select(sa.func.count()).select_from(BaselineRun)) == 0
         assert conn.scalar(sa.select(sa.func.count()).select_from(Score)) == 0
     engine.dispose()
+
+
+def test_home_and_organiser_pages_show_the_baselines_progress(client) -> None:  # type: ignore[no-untyped-def]
+    """"Baselines n/N scored" (N counted from the registry) with what is computing."""
+    from tests.service.test_portal_public import browser
+
+    n = len(baselines.scored_track_names())
+    assert n >= 16
+    settings = client.app.state.settings
+    with client.app.state.session_factory() as s:
+        dispatch.bind(s, Recorder())
+        bench_id = int(s.scalar(sa.text("select id from benchmark")))
+        assert baselines.enqueue_all(s, settings, bench_id, ["random-20", "fps-20"]) == 2
+        s.commit()
+        assert baselines.claim_run(s, bench_id, "fps-20")
+        baselines.beat_run(s, bench_id, "fps-20", {"stage": "shape", "done": 3, "total": 4})
+        s.commit()
+    home = client.get("/").text
+    assert f"Baselines 0/{n} scored</strong>; running:\nfps-20 (computing, shape 3 of 4); " \
+           "1 waiting." in home
+    org = browser(client, "o@x.org", organiser=True)
+    assert "fps-20 (computing, shape 3 of 4)" in org.get("/organiser").text
