@@ -75,22 +75,33 @@ def test_serve_submit_end_to_end(tmp_path: Path, tiny_bench: Path, make_submissi
         assert httpx.post(f"{base}/tokens", json={"email": "o@x.org", "password": PASSWORD}
                           ).status_code == 201
         t0 = time.monotonic()
-        done = _cli(env, "submit", str(make_submission()), "--server", f"http://127.0.0.1:{port}",
-                    "--token", token, "--timeout", "90", "--publish")
+        # the token from the environment (not the command line), the method from --method
+        done = _cli({**env, "FEATBENCH_TOKEN": token}, "submit", str(make_submission()),
+                    "--server", f"http://127.0.0.1:{port}", "--timeout", "90", "--publish",
+                    "--method", "oracle-cli")
         latency = time.monotonic() - t0
         assert done.returncode == 0, done.stderr + (tmp_path / "serve.log").read_text()[-3000:]
         assert "scored" in done.stderr and "Average" in done.stdout
+        assert "queued, position 1" in done.stderr  # state changes with the queue position
+        assert "tiny - point-detection - oracle-cli" in " ".join(done.stdout.split())
+        sid = httpx.get(f"{base}/submissions", headers={"Authorization": f"Bearer {token}"}
+                        ).json()[0]["id"]
+        assert f"report: http://127.0.0.1:{port}/submissions/{sid}" in done.stdout
         assert latency < 90
-        # the same through a resumable upload session (U2), as used above 100 MiB
-        resumed = _cli(env, "submit", str(make_submission("resumed", seed=3)), "--server",
-                       f"http://127.0.0.1:{port}", "--token", token, "--timeout", "90",
+        # the same through a resumable upload session (U2), as used above 100 MiB, with the
+        # server and token from a config file
+        config = tmp_path / "config.toml"
+        config.write_text(f'server = "http://127.0.0.1:{port}"\ntoken = "{token}"\n')
+        config.chmod(0o600)
+        resumed = _cli({**env, "FEATBENCH_CONFIG": str(config)}, "submit",
+                       str(make_submission("resumed", seed=3)), "--timeout", "90",
                        "--resumable-above", "0")
         assert resumed.returncode == 0, resumed.stderr
         assert "uploaded 100 %" in resumed.stderr and "scored" in resumed.stderr
         board = httpx.get(f"{base}/leaderboards/tiny/point-detection", params={"format": "csv"})
         lines = board.text.splitlines()
         assert lines[0].startswith("rank,method,is_baseline,headline,kappa")
-        assert lines[1].startswith("1,oracle,False,100.0,100.0,")
+        assert lines[1].startswith("1,oracle-cli,False,100.0,100.0,")
     finally:
         serve.send_signal(signal.SIGTERM)
         try:
