@@ -227,10 +227,8 @@ def _start_first_build(settings: Any) -> Any:
     import os
     import subprocess
 
-    from app.services import first_start
     from worker import local
 
-    first_start.write_status(settings, state="starting", done=0, total=None)
     print("first start: building the default benchmark in the background; the pages show "
           "its progress", file=sys.stderr)
     env = {**os.environ, **local.settings_env(settings),
