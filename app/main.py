@@ -17,9 +17,10 @@ from app.api.docs import COMMON, errors
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.ratelimit import Limiter
-from app.schemas import Health
+from app.schemas import ErrorBody, Health
 from app.security import InvalidValue, SecurityHeaders, Unavailable, secure
 from app.services import dispatch
+from app.services import health as health_report
 from app.services.errors import ServiceError
 from app.storage import make_storage
 from app.web import errors as portal_errors
@@ -27,6 +28,11 @@ from app.web import mount as mount_portal
 from app.web.session import CookieMiddleware
 
 API = "/api/v1"
+NO_WORKER_DOC = {"model": ErrorBody, "description": "no worker that scores submissions is alive",
+                 "content": {"application/json": {"example": {"error": {
+                     "code": "no_worker", "message": "no worker is alive to score "
+                     "submissions; uploads are accepted and wait in the queue",
+                     "details": {"status": "degraded", "workers": {"alive": 0}}}}}}}
 MULTIPART_SLACK = 2**20  # form boundaries and fields around the file
 
 
@@ -65,10 +71,21 @@ def create_app(settings: Settings | None = None,
     app.state.storage = make_storage(settings)
     app.state.sender = sender or dispatch.celery_sender(settings)
 
+    app.state.supervisor = None  # featbench serve sets its embedded workers' supervisor
+    health_cache = health_report.Cached()
+
     @app.get(f"{API}/health", response_model=Health, tags=["health"],
-             summary="Liveness check", responses=errors(500))
-    def health() -> Health:
-        return Health(status="ok")
+             summary="Liveness, workers, queue depth and first-start progress",
+             responses={**errors(500), 503: NO_WORKER_DOC})
+    def health() -> Response:
+        body = health_cache.get(app.state.session_factory, settings, app.state.supervisor)
+        if body["status"] == "degraded":  # the error shape, the report in its details
+            resp = JSONResponse({"error": {"code": "no_worker", "message": body["message"],
+                                           "details": body}}, status_code=503)
+        else:
+            resp = JSONResponse(body)
+        resp.headers["Cache-Control"] = "no-store"
+        return resp
 
     app.state.limiter = Limiter(settings)
     for r in (accounts.router, benchmarks.router, submissions.router, uploads.router,

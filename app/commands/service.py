@@ -12,12 +12,13 @@ from pathlib import Path
 from typing import Any
 
 TERMINAL = ("scored", "failed", "cancelled")
+CONFIG_HELP = "FEATBENCH_CONFIG or ~/.config/featbench/config.toml: server = \"URL\", token = \"...\""
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s = sub.add_parser("serve", help="run the service (embedded default: no configuration)")
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    s.add_argument("--port", type=int, default=8000, help="port to listen on (default 8000)")
     s.add_argument("--no-worker", action="store_true",
                    help="do not start the embedded worker (FEATBENCH_EMBEDDED_WORKER=0)")
     s.add_argument("--no-build", action="store_true",
@@ -28,8 +29,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     w = sub.add_parser("worker", help="run a Celery worker against the configured broker")
     w.add_argument("--beat", action="store_true", help="also run the reaper schedule")
     w.add_argument("--concurrency", type=int, help="processes (default FEATBENCH_WORKER_CONCURRENCY)")
-    w.add_argument("--queues", default="score,rescore,maintenance")
-    w.add_argument("--loglevel", default="info")
+    w.add_argument("--queues", default="score,rescore,maintenance,baselines",
+                   help="queues to consume (default all): score (participants), rescore "
+                   "(baseline and rescore scoring), baselines (baseline computations), "
+                   "maintenance (the reaper)")
+    w.add_argument("--hostname", metavar="NAME",
+                   help="the worker's node name (default celery@HOST)")
+    w.add_argument("--nice", type=int, default=0, metavar="N",
+                   help="lower the worker's CPU priority by N (for the house workers)")
+    w.add_argument("--loglevel", default="info", help="Celery log level (default info)")
     w.set_defaults(func=cmd_worker)
 
     b = sub.add_parser("benchmark", help="manage registered benchmarks (organiser)")
@@ -51,15 +59,26 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     ua.add_argument("--organiser", action="store_true", help="with the organiser role")
     ua.set_defaults(func=cmd_user_add)
 
-    c = sub.add_parser("submit", help="upload a submission to a server and wait for its score")
-    c.add_argument("submission", metavar="SUBMISSION")
-    c.add_argument("--server", required=True, metavar="URL")
-    c.add_argument("--token", required=True)
+    c = sub.add_parser(
+        "submit", help="upload a submission to a server and wait for its score",
+        description="Upload SUBMISSION, then follow it (queue position, the worker's stage) "
+        "until it is scored; prints the table and the report URL. The server and token "
+        "come from --server/--token, else FEATBENCH_SERVER/FEATBENCH_TOKEN, else the config "
+        f"file ({CONFIG_HELP}); keep the token out of the command line.")
+    c.add_argument("submission", metavar="SUBMISSION", help="the submission zip")
+    c.add_argument("--server", metavar="URL",
+                   help="the service, e.g. http://127.0.0.1:8000 (default FEATBENCH_SERVER "
+                   "or the config file's server)")
+    c.add_argument("--token", help="API token (default FEATBENCH_TOKEN or the config file's "
+                   "token; a token on the command line shows in shell history and ps)")
     c.add_argument("--benchmark", metavar="NAME", help="default: the server's only benchmark")
     c.add_argument("--method", help="method name (default: the bundle manifest's)")
     c.add_argument("--publish", action="store_true", help="show the method on the board")
-    c.add_argument("--timeout", type=float, default=3600.0, help="seconds to wait for the score")
-    c.add_argument("--no-wait", action="store_true")
+    c.add_argument("--timeout", type=float, default=3600.0,
+                   help="seconds to wait for the score (default 3600)")
+    c.add_argument("--no-wait", action="store_true",
+                   help="print the id and return once the upload is accepted")
+    c.add_argument("--quiet", action="store_true", help="no progress lines, only the result")
     c.add_argument("--resumable-above", type=int, default=100 * 2**20, metavar="BYTES",
                    help="use a resumable upload session above this size (default 100 MiB)")
     c.set_defaults(func=cmd_submit)
@@ -183,52 +202,119 @@ def cmd_user_add(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
+def bind_socket(host: str, port: int) -> Any:
+    """The listening socket of ``serve``, bound before any work is queued (an address in use
+    fails here, not after the baselines were queued)."""
+    import socket
+
+    infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(addr)
+        sock.listen(2048)
+    except OSError:
+        sock.close()
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+def _start_first_build(settings: Any) -> Any:
+    """The default benchmark's build, registration and baseline queueing in a child process
+    (``app.services.first_start``), so the server answers meanwhile."""
+    import os
+    import subprocess
+
+    from worker import local
+
+    print("first start: building the default benchmark in the background; the pages show "
+          "its progress", file=sys.stderr)
+    env = {**os.environ, **local.settings_env(settings),
+           "FEATBENCH_SEED_BASELINES": "1" if settings.seed_baselines else "0"}
+    return subprocess.Popen([sys.executable, "-m", "app.services.first_start"], env=env,
+                            start_new_session=True)
+
+
+def uvicorn_server(app: Any, host: str, port: int) -> Any:
     import uvicorn
+
+    return uvicorn.Server(uvicorn.Config(app, host=host, port=port))
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import threading
 
     from app.config import get_settings
     from app.main import create_app
     from worker import local
 
     settings = get_settings()
+    try:
+        sock = bind_socket(args.host, args.port)
+    except OSError as exc:
+        print(f"featbench serve: cannot listen on {args.host}:{args.port}: {exc.strerror or exc}"
+              " (is another server running? pass --port)", file=sys.stderr)
+        return 1
     _prepare(settings)
-    if settings.build_default_benchmark and not args.no_build and not _has_benchmark(settings):
-        from evaluation.datasets import build
+    first_build = (settings.build_default_benchmark and not args.no_build
+                   and not _has_benchmark(settings))
+    if first_build:
+        from app.services import first_start
 
-        out = settings.home / "benchmarks" / "default"
-        print(f"first start: building the default benchmark in {out} (a few minutes)",
-              file=sys.stderr)
-        build(out, progress=True)
-        register_dir(settings, out)
-    if settings.seed_baselines:  # first start, and again after an evaluator upgrade (B6)
-        from app.services import dispatch
+        first_start.write_status(settings, state="starting", done=0,
+                                 total=first_start.default_total())
+    app = create_app(settings)
+    server = uvicorn_server(app, args.host, args.port)
+    started: dict[str, Any] = {}
 
-        dispatch.prepare_broker(settings)
-        n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
-        if n:
-            print(f"queued {n} baseline run(s) for the worker", file=sys.stderr)
-    proc = None
-    if settings.embedded_worker and not args.no_worker:
-        proc = local.start(settings)
+    def after_start() -> None:
+        """Workers, the first build and the baselines once the server answers, so they do
+        not compete with its start for the CPU."""
+        while not server.started and not server.should_exit:
+            time.sleep(0.05)
+        if server.should_exit:
+            return
+        if first_build:
+            started["builder"] = _start_first_build(settings)
+        elif settings.seed_baselines:  # and again after an evaluator upgrade (B6); deduplicated
+            from app.services import dispatch
+
+            dispatch.prepare_broker(settings)
+            n = sum(queue_baselines(settings, bid) for bid in _active_ids(settings))
+            if n:
+                print(f"queued {n} baseline run(s) for the house worker", file=sys.stderr)
+        if settings.embedded_worker and not args.no_worker:
+            started["supervisor"] = app.state.supervisor = local.Supervisor(settings).start()
 
     def _exit(signum: int, _frame: Any) -> None:
         raise SystemExit(128 + signum)
 
     # uvicorn re-raises SIGINT/SIGTERM after its shutdown: exit through ``finally`` so the
-    # embedded worker is stopped too.
+    # embedded workers and the first build are stopped too.
     signal.signal(signal.SIGTERM, _exit)
     signal.signal(signal.SIGINT, _exit)
+    starter = threading.Thread(target=after_start, name="serve-start", daemon=True)
     try:
-        app = create_app(settings)
         # Everything imported or built so far (numpy, scipy, trimesh, the app) lives for the
         # whole process: keep it out of the collector's generations, so that full collections
         # under load stay short instead of walking the whole heap (the API's p99 tail).
         gc.collect()
         gc.freeze()
-        uvicorn.run(app, host=args.host, port=args.port)
+        print(f"featbench serve: listening on http://{args.host}:{args.port}", file=sys.stderr)
+        starter.start()
+        server.run(sockets=[sock])
     finally:
-        if proc is not None:
-            local.stop(proc)
+        server.should_exit = True
+        starter.join(timeout=30)
+        builder = started.get("builder")
+        if builder is not None and builder.poll() is None:
+            builder.terminate()
+            builder.wait(10)
+        if started.get("supervisor") is not None:
+            started["supervisor"].stop()
+        sock.close()
     return 0
 
 
@@ -243,9 +329,15 @@ def cmd_worker(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"featbench worker: {exc}", file=sys.stderr)
         return 2
+    if args.nice:
+        import os
+
+        os.nice(args.nice)
     argv = ["worker", "--loglevel", args.loglevel, "--queues", args.queues,
             "--pool", "prefork",
             "--concurrency", str(args.concurrency or settings.worker_concurrency)]
+    if args.hostname:
+        argv += ["--hostname", args.hostname]
     if args.beat:
         argv += ["--beat", "--schedule", str(settings.home / "celerybeat-schedule")]
     app.worker_main(argv)
@@ -255,8 +347,13 @@ def cmd_worker(args: argparse.Namespace) -> int:
 def submit(server: str, token: str, path: str | Path, benchmark: str | None = None,
            method: str | None = None, publish: bool = False, timeout: float = 3600.0,
            wait: bool = True, poll_s: float = 1.0,
-           resumable_above: int = 100 * 2**20) -> dict[str, Any]:
-    """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal."""
+           resumable_above: int = 100 * 2**20,
+           on_update: Any = None) -> dict[str, Any]:
+    """Upload ``path`` and (unless ``wait`` is false) poll until the score is terminal.
+
+    ``on_update(body)`` is called with each polled status (``status``, ``position``,
+    ``stage``) while waiting.
+    """
     import httpx
 
     base = server.rstrip("/") + "/api/v1"
@@ -282,9 +379,70 @@ def submit(server: str, token: str, path: str | Path, benchmark: str | None = No
         deadline = time.monotonic() + timeout
         while True:
             body = http.get(f"{base}/submissions/{sid}").raise_for_status().json()
+            if on_update is not None:
+                on_update(body)
             if not wait or body["status"] in TERMINAL or time.monotonic() > deadline:
                 return body
             time.sleep(poll_s)
+
+
+def client_config(args: argparse.Namespace) -> tuple[str | None, str | None]:
+    """(server, token) from the flags, else the environment, else the config file."""
+    import os
+    import tomllib
+
+    server, token = args.server, args.token
+    path = Path(os.environ.get("FEATBENCH_CONFIG") or
+                Path.home() / ".config" / "featbench" / "config.toml")
+    conf: dict[str, Any] = {}
+    if (not server and not os.environ.get("FEATBENCH_SERVER")) or \
+            (not token and not os.environ.get("FEATBENCH_TOKEN")):
+        try:
+            with open(path, "rb") as f:
+                conf = tomllib.load(f)
+        except FileNotFoundError:
+            pass
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise SystemExit(f"featbench: cannot read {path}: {exc}") from exc
+        if conf.get("token") and path.stat().st_mode & 0o077:
+            print(f"featbench: warning: {path} holds a token and is readable by others "
+                  f"(chmod 600 {path})", file=sys.stderr)
+    server = server or os.environ.get("FEATBENCH_SERVER") or conf.get("server")
+    token = token or os.environ.get("FEATBENCH_TOKEN") or conf.get("token")
+    return server, token
+
+
+class _Follow:
+    """Prints a submission's state changes: queued (position), running (stage), done."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.last: tuple[Any, ...] | None = None
+        self.last_at = 0.0
+        self.t0 = time.monotonic()
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, body: dict[str, Any]) -> None:
+        if self.quiet:
+            return
+        status, pos, stage = body["status"], body.get("position"), body.get("stage")
+        key = (status, pos, stage)
+        now = time.monotonic()
+        if key == self.last:
+            return
+        same_phase = self.last is not None and self.last[:2] == key[:2] and \
+            (self.last[2] or "").split(" ")[0] == (stage or "").split(" ")[0]
+        if same_phase and now - self.last_at < (1 if self.tty else 10):
+            return  # "shape 4 of 55" after "shape 3 of 55": at most every 1 s (10 s in logs)
+        self.last, self.last_at = key, now
+        t = f"{now - self.t0:5.0f} s"
+        if status == "queued":
+            line = f"submission {body['id']}: queued, position {pos}"
+        elif status == "running":
+            line = f"submission {body['id']}: running" + (f", {stage}" if stage else "")
+        else:
+            line = f"submission {body['id']}: {status}"
+        print(f"[{t}] {line}", file=sys.stderr, flush=True)
 
 
 def _upload_resumable(http: Any, base: str, path: Path, benchmark: str, method: str | None,
@@ -330,9 +488,14 @@ def _upload_resumable(http: Any, base: str, path: Path, benchmark: str, method: 
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
-    body = submit(args.server, args.token, args.submission, args.benchmark, args.method,
+    server, token = client_config(args)
+    if not server or not token:
+        print("featbench submit: no server or token; pass --server/--token, set "
+              f"FEATBENCH_SERVER/FEATBENCH_TOKEN or write {CONFIG_HELP}", file=sys.stderr)
+        return 2
+    body = submit(server, token, args.submission, args.benchmark, args.method,
                   args.publish, args.timeout, wait=not args.no_wait,
-                  resumable_above=args.resumable_above)
+                  resumable_above=args.resumable_above, on_update=_Follow(args.quiet))
     status = body.get("status")
     if status == "rejected":
         err = body.get("error", {})
@@ -341,14 +504,18 @@ def cmd_submit(args: argparse.Namespace) -> int:
             print(f"  {p.get('shape_id') or ''} {p.get('file') or ''}:{p.get('line') or ''} "
                   f"{p.get('code')}: {p.get('message')}", file=sys.stderr)
         return 2
-    print(f"submission {body['id']}: {status}", file=sys.stderr)
+    report = server.rstrip("/") + body.get("report_url", f"/submissions/{body['id']}")
     if status == "scored":
         from app.commands.scoring import _print_table
 
-        _print_table(body["result"], "terminal")
+        result = dict(body["result"])
+        result["method"] = body.get("method") or result.get("method")  # --method's name
+        _print_table(result, "terminal")
+        print(f"report: {report}")
         return 0
     if status == "failed":
         print(f"error: {body.get('error')}", file=sys.stderr)
+        print(f"report: {report}", file=sys.stderr)
         return 1
-    print(json.dumps({"id": body["id"], "status": status}))
+    print(json.dumps({"id": body["id"], "status": status, "report_url": report}))
     return 0 if args.no_wait else 1
