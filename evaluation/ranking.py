@@ -116,12 +116,17 @@ def average_point(per_shape: Sequence[Mapping[str, Any]], key: str) -> float | N
 
 def _competition_ranks(values: npt.NDArray[np.float64], higher_is_better: bool
                        ) -> npt.NDArray[np.float64]:
-    """Rank 1 + (number of strictly better methods) per column; NaN stays NaN (last)."""
+    """(M, B) rank 1 + (number of strictly better methods) per replicate; NaN ranks last.
+
+    O(M B log M) time and O(M B) memory (a board may hold many methods).
+    """
     v = np.where(np.isfinite(values), values, -np.inf if higher_is_better else np.inf)
-    s = v if higher_is_better else -v
-    # better[i, r] = how many methods beat method i on replicate r
-    better = (s[None, :, :] > s[:, None, :]).sum(axis=1)
-    return (1 + better).astype(np.float64)
+    neg = -v if higher_is_better else v  # smaller is better
+    srt = np.sort(neg, axis=0)
+    out = np.empty(v.shape, dtype=np.float64)
+    for r in range(v.shape[1]):
+        out[:, r] = 1 + np.searchsorted(srt[:, r], neg[:, r], side="left")
+    return out
 
 
 def paired_p(diff: npt.NDArray[np.float64]) -> float:
