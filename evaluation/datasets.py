@@ -3,7 +3,8 @@
 :func:`build` follows transforms.md: a per-shape rng from
 ``SeedSequence([seed, CI[cls], k, crc32(null_id), 0])`` (§1.1), the transform, the QA of
 §7.2 (a failure aborts, naming the shape and the check), the seeded shuffle of §2.3 (its
-rng ends in 1), then the files of contract.md plus a preview PNG per shape.
+rng ends in 1), a preview PNG of the canonical shape, then the random rigid motion of
+:mod:`evaluation.transforms.motion` (its rng ends in 2) and the files of contract.md.
 """
 
 from __future__ import annotations
@@ -20,14 +21,15 @@ import numpy as np
 
 from evaluation.io.benchmark import TransformedSpec, write_benchmark
 from evaluation.io.meshes import load_mesh
-from evaluation.protocol import DEFAULT_CLASSES, STRENGTHS, default_rho
+from evaluation.protocol import DEFAULT_CLASSES, PROTOCOL, PROTOCOL_V1, STRENGTHS, default_rho
+from evaluation.transforms import motion as rigid
 from evaluation.transforms import qa as qa_checks
 from evaluation.transforms import registry
 from evaluation.transforms.base import CLASS_INDEX, NullContext, TransformResult
 from evaluation.types import Shape, make_correspondence
 
 #: Version of the generator recorded in every manifest (bump with any recipe change).
-GENERATOR_VERSION = "featbench-transforms-1"
+GENERATOR_VERSION = "featbench-transforms-2"
 BUILTIN_SOURCE = "builtin:human-v1"
 VERTEX_ORDERS = ("shuffled", "preserved")
 #: npz keys holding one row per Y vertex (permuted by the shuffle).
@@ -104,7 +106,8 @@ def load_null(null: str | os.PathLike[str] | None = None,
 
 
 def seed_entropy(seed: int, cls: str, strength: int, null_id: str, stream: int) -> list[int]:
-    """``[seed, CI[cls], k, crc32(null_id), stream]``: stream 0 transforms, 1 shuffles."""
+    """``[seed, CI[cls], k, crc32(null_id), stream]``: stream 0 transforms, 1 shuffles,
+    2 the rigid motion."""
     return [int(seed), CLASS_INDEX[cls], int(strength), zlib.crc32(null_id.encode("utf-8")),
             int(stream)]
 
@@ -158,8 +161,8 @@ def null_info(src: NullSource, ctx: NullContext) -> dict[str, Any]:
 
 def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
                  strengths: Sequence[int], seed: int, vertex_order: str, root: Path,
-                 previews: bool, report: BuildReport, advance: Callable[[str], None]
-                 ) -> Iterator[TransformedSpec]:
+                 previews: bool, motion: bool, report: BuildReport,
+                 advance: Callable[[str], None]) -> Iterator[TransformedSpec]:
     import time
 
     null_id = ctx.null_id
@@ -178,14 +181,20 @@ def _make_shapes(src: NullSource, ctx: NullContext, classes: Sequence[str],
             if vertex_order == "shuffled":
                 result = shuffle(result, shape_rng(shuffle_ent))
                 qa_checks.check(ctx, cls, k, result, shape_id)  # the shuffle keeps every check
+            if previews:  # drawn from the canonical (un-moved) shape, so that it stays readable
+                from evaluation.previews import write_preview
+
+                write_preview(result.shape, root / PREVIEW_DIR / f"{shape_id}.png", PREVIEW_SIZE)
+            if motion:  # the very last step: the QA above checked the canonical geometry
+                motion_ent = seed_entropy(seed, cls, k, null_id, rigid.MOTION_STREAM)
+                m = rigid.random_motion(ctx, shape_rng(motion_ent))
+                moved = rigid.move(result, m, motion_ent)
+                rigid.check_motion(ctx, result, moved, m, shape_id)
+                result = moved
             corr = make_correspondence(result.y_to_x, result.x_to_y, n_y=result.shape.n_vertices,
                                        n_x=ctx.shape.n_vertices, where=shape_id)
             params = {**_jsonable(result.params), "seed_entropy": ent,
                       "shuffle_entropy": shuffle_ent if vertex_order == "shuffled" else None}
-            if previews:
-                from evaluation.previews import write_preview
-
-                write_preview(result.shape, root / PREVIEW_DIR / f"{shape_id}.png", PREVIEW_SIZE)
             report.qa[shape_id] = _jsonable(qa)
             report.seconds[shape_id] = time.perf_counter() - t0
             yield TransformedSpec(shape_id, null_id, cls, k,
@@ -200,7 +209,7 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
           classes: Sequence[str] | None = None, strengths: Sequence[int] = STRENGTHS,
           seed: int = 0, vertex_order: str = "shuffled", rho: float | None = None,
           previews: bool = True, progress: bool = False,
-          benchmark_name: str | None = None) -> BuildReport:
+          benchmark_name: str | None = None, motion: bool = True) -> BuildReport:
     """Build a benchmark directory (contract.md) under ``out``.
 
     Parameters
@@ -223,6 +232,11 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
         Default ``0.035 * sqrt(area)`` of the null.
     progress : bool
         Show a rich progress bar (one step per shape) on stderr.
+    motion : bool
+        Apply the seeded random rigid motion to every transformed shape (the default, protocol
+        featbench-2).  ``False`` leaves every shape in the null's frame and records the
+        featbench-1 protocol id: for comparisons only (coordinate-reading methods are not at
+        chance on such a directory, and the evaluator warns about it).
 
     Returns
     -------
@@ -252,14 +266,16 @@ def build(out: str | os.PathLike[str], *, null: str | os.PathLike[str] | NullSou
 
         write_preview(ctx.shape, root / PREVIEW_DIR / f"{null_id}.png", PREVIEW_SIZE)
     extra = {"generator_version": GENERATOR_VERSION,
-             "seed": int(seed), "vertex_order": vertex_order}
+             "seed": int(seed), "vertex_order": vertex_order,
+             "placement": "random-rigid" if motion else "null-frame"}
     total = len(classes) * len(strengths)
     with _progress(progress, total) as advance:
         shapes = _make_shapes(src, ctx, classes, strengths, seed, vertex_order, root, previews,
-                              report, advance)
+                              motion, report, advance)
         write_benchmark(root, benchmark_name or src.name, {null_id: ctx.shape}, shapes,
                         rho=default_rho(ctx.area) if rho is None else rho,
-                        null_info={null_id: null_info(src, ctx)}, extra=extra)
+                        null_info={null_id: null_info(src, ctx)}, extra=extra,
+                        protocol=PROTOCOL if motion else PROTOCOL_V1)
     return report
 
 

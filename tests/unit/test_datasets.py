@@ -17,7 +17,9 @@ from evaluation.io.benchmark import BenchmarkDir
 from evaluation.io.exporters import export_corr, export_vts
 from evaluation.io.meshes import write_off
 from evaluation.io.public import pack_public
+from evaluation.protocol import PROTOCOL
 from evaluation.transforms.base import CLASS_INDEX, TransformResult
+from evaluation.transforms.motion import apply_rigid, recorded_motion, undo
 from evaluation.transforms.qa import QAError
 from evaluation.types import Shape
 
@@ -59,6 +61,7 @@ def test_manifest_fields(built: Path, null_file: Path):
     m = json.loads((built / "benchmark.json").read_text())
     assert m["generator_version"] == datasets.GENERATOR_VERSION
     assert m["seed"] == 0 and m["vertex_order"] == "shuffled"
+    assert m["protocol"] == PROTOCOL and m["placement"] == "random-rigid"
     assert m["classes"] == list(CLASSES)
     null = m["nulls"][0]
     assert null["id"] == "star.null.0"
@@ -70,6 +73,8 @@ def test_manifest_fields(built: Path, null_file: Path):
     for s in m["shapes"][1:]:
         assert s["params"]["seed_entropy"] == [0, CLASS_INDEX[s["class"]], s["strength"], crc, 0]
         assert s["params"]["shuffle_entropy"][-1] == 1
+        assert s["params"]["motion"]["entropy"] == [0, CLASS_INDEX[s["class"]], s["strength"],
+                                                    crc, 2]
         assert s["qa"]["n_vertices"] == s["n_vertices"]
 
 
@@ -84,8 +89,10 @@ def test_ground_truth_read_back_exact(built: Path):
         assert gt.y_to_x.dtype == np.int64 and gt.x_to_y.dtype == np.int64
         np.testing.assert_array_equal(gt.x_to_y[gt.y_to_x], np.arange(y.n_vertices))
         if entry.cls in ("holes", "partial", "sampling"):
-            # bitwise after the OFF round trip (17 significant digits)
-            np.testing.assert_array_equal(y.vertices, x.vertices[gt.y_to_x])
+            # kept null positions moved by the recorded motion: bitwise after the OFF and
+            # JSON round trips (17 significant digits, row-wise arithmetic)
+            m = recorded_motion(entry.extra["params"])
+            np.testing.assert_array_equal(y.vertices, apply_rigid(m, x.vertices[gt.y_to_x]))
         if entry.cls in ("holes", "partial"):
             assert int((gt.x_to_y == -1).sum()) == x.n_vertices - y.n_vertices
         if entry.cls in ("scaling", "noise", "sampling"):
@@ -140,6 +147,22 @@ def test_pack_has_no_ground_truth_nor_seeds(built: Path, tmp_path: Path):
     assert not any("groundtruth" in n or n.endswith(".npz") for n in names)
     assert sum(n.startswith("shapes/") for n in names) == 1 + 5 * len(CLASSES)
     assert "seed" not in m and all("params" not in s for s in m["shapes"])
+    # the rigid motion (matrix and entropy) is private: nowhere in the zip, not even as text
+    private = json.loads((built / "benchmark.json").read_text())
+    motions = [s["params"]["motion"] for s in private["shapes"] if "params" in s]
+    assert len(motions) == 5 * len(CLASSES)
+    with zipfile.ZipFile(z) as zf:
+        blob = b"".join(zf.read(n) for n in names if not n.endswith(".png"))
+    assert b"motion" not in blob and b"entropy" not in blob
+    for mo in motions:
+        for row in mo["matrix"][:3]:
+            for u in row:
+                assert repr(u).encode() not in blob
+    assert m["placement"] == "random-rigid"  # that shapes are moved is public, not how
+    # the manifest the service serves (public_manifest) is the zip's
+    from evaluation.io.public import public_manifest
+
+    assert public_manifest(private) == m and "motion" not in json.dumps(m)
     again = pack_public(built, tmp_path / "public2.zip")
     assert z.read_bytes() == again.read_bytes()
 
@@ -210,8 +233,10 @@ def test_tosca_isometry_recipe_a_equals_the_pose(tmp_path):
         pose = load_mesh(TOSCA / f"michael{k}.off")
         y = bench.load_shape(f"michael.isometry.{k}")
         gt = bench.load_ground_truth(f"michael.isometry.{k}")
-        np.testing.assert_array_equal(y.vertices, pose.vertices[gt.y_to_x])  # bitwise
         entry = bench.manifest.shape(f"michael.isometry.{k}")
+        m = recorded_motion(entry.extra["params"])
+        # the pose moved by the recorded motion, bitwise
+        np.testing.assert_array_equal(y.vertices, apply_rigid(m, pose.vertices[gt.y_to_x]))
         assert entry.extra["params"]["recipe"] == "A"
         # TOSCA's own distortion levels (spec §3.1: p95 15-20 %)
         assert 0.10 < entry.extra["qa"]["edge_change_p95"] < 0.25
@@ -234,5 +259,9 @@ def test_builtin_null_and_poses_do_not_depend_on_the_seed(tmp_path):
         sid = f"human.isometry.{k}"
         ya, yb = a.load_shape(sid), b.load_shape(sid)
         ga, gb = a.load_ground_truth(sid), b.load_ground_truth(sid)
-        np.testing.assert_array_equal(ya.vertices[ga.x_to_y], yb.vertices[gb.x_to_y])
+        ma = recorded_motion(a.manifest.shape(sid).extra["params"])
+        mb = recorded_motion(b.manifest.shape(sid).extra["params"])
+        assert not np.allclose(ma, mb)  # the motion depends on the seed
+        np.testing.assert_allclose(undo(ma, ya.vertices[ga.x_to_y]),
+                                   undo(mb, yb.vertices[gb.x_to_y]), rtol=0, atol=1e-9)
         assert not np.array_equal(ga.y_to_x, gb.y_to_x)
