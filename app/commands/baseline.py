@@ -45,7 +45,8 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     if args.list:
         for name in registry.names():
             e = registry.get(name)
-            print(f"{name:<20} {e.track:<19} tier {e.tier}  {e.summary}")
+            flag = "sanity" if e.sanity else ""
+            print(f"{name:<22} {e.track:<19} tier {e.tier} {flag:<6}  {e.summary}")
         return EXIT_OK
     if not args.name or not args.benchmark or not args.out:
         print("featbench baseline: NAME, --benchmark and --out are required (or --list)",

@@ -16,7 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("demo", help="build the default benchmark and score a demo submission",
                        description="Build the built-in benchmark (once) under "
                        "$FEATBENCH_HOME/benchmarks/default, write a submission of N random "
-                       "points per shape, validate it and score it.")
+                       "points per shape (the random-N baseline's area-weighted sampler, the "
+                       "same points as `featbench baseline random-N`), validate it and score "
+                       "it.")
     p.add_argument("--home", default=os.environ.get("FEATBENCH_HOME", "var"),
                    help="featbench home directory (default: $FEATBENCH_HOME or ./var)")
     p.add_argument("--features", type=int, default=400, help="random points per shape")
@@ -26,11 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from app.commands.scoring import cmd_evaluate
     from evaluation.io.benchmark import BenchmarkDir
     from evaluation.io.formats import write_bundle
+    from evaluation.methods.random_points import random_points
+    from evaluation.methods.runner import shape_rng
 
     home = Path(args.home)
     bdir = home / "benchmarks" / "default"
@@ -40,23 +42,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"building the built-in benchmark into {bdir} (once) ...", file=sys.stderr)
         build(bdir, progress=sys.stderr.isatty())
     bench = BenchmarkDir(bdir)
-    rng = np.random.default_rng(0)
     out = home / "demo"
     out.mkdir(parents=True, exist_ok=True)
     n = args.features
+    # the random-N baseline's sampler and per-shape seeds (run seed 0): the same points
+    name = f"random-{n}" if args.track == "point-detection" else f"random-regions-{n}"
     if args.track == "point-detection":
-        pts = {s.id: rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
+        pts = {s.id: random_points(bench.load_shape(s.id), n, shape_rng(0, name, s.id))
                for s in bench.manifest.shapes}
-        sub = write_bundle(out / f"random-{n}.zip", "point-detection", f"random-{n}",
-                           points=pts)
+        sub = write_bundle(out / f"{name}.zip", "point-detection", name, points=pts)
     else:
         regs = {}
         for s in bench.manifest.shapes:
             shape = bench.load_shape(s.id)
-            centres = rng.choice(s.n_vertices, min(n, s.n_vertices), replace=False)
+            centres = random_points(shape, n, shape_rng(0, name, s.id))
             regs[s.id] = [_ring_region(shape, int(c)) for c in centres]
-        sub = write_bundle(out / f"random-regions-{n}.zip", "region-detection",
-                           f"random-regions-{n}", regions=regs)
+        sub = write_bundle(out / f"{name}.zip", "region-detection", name, regions=regs)
     print(f"demo submission: {sub}", file=sys.stderr)
     ns = argparse.Namespace(benchmark=str(bdir), submission=str(sub),
                             out=str(out / (sub.stem + ".result.json")), table="terminal",

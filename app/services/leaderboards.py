@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session
 
 from app.models import Benchmark, Method, Score, State, Submission
 from app.services.errors import NotFound, ServiceError
+from evaluation.methods import registry
 from evaluation.protocol import PROTOCOL
 from evaluation.version import EVALUATOR_VERSION
 
@@ -43,6 +44,8 @@ def _row(m: Any, score_result: dict[str, Any] | None) -> dict[str, Any]:
     last = (table.get("columns") or [None])[-1]
     per_class = {cls: vals.get(last) for cls, vals in table.get("rows", {}).items()}
     return {"method": m.name, "is_baseline": m.is_baseline,
+            # a registered sanity baseline (reads only the coordinate frame, must sit at chance)
+            "is_sanity": bool(m.is_baseline) and registry.is_sanity(m.name),
             "owner_id": m.owner_id, "submission_id": m.submission_id,
             "headline": m.headline, "kappa": m.kappa,
             "n_points": m.mean_n_features, "per_class": per_class,

@@ -3,9 +3,14 @@
 Each :class:`Entry` names a track, a detector and/or a descriptor (built from frozen
 configs), a tier, a citation and a label (``faithful`` once the constants were checked against
 the paper, ``re-implementation`` until then).  Entries are frozen; tests override parameters
-with :meth:`Entry.with_params` (a smaller K, say).  ``random-N`` and ``fps-N`` accept any N
-(``random-400`` is listed); point descriptors run on ``meshdog-mean`` points unless named
-otherwise.
+with :meth:`Entry.with_params` (a smaller K, say).  ``random-N``, ``fps-N`` and
+``anchor-points-N`` accept any N (``random-400`` and ``anchor-points-250`` are listed); point
+descriptors run on ``meshdog-mean`` points unless named otherwise.
+
+``sanity`` entries are not methods but checks of the benchmark: they read only the
+coordinate frame (``xyz-descriptor``, ``region-xyz-descriptor``, ``dense-xyz-descriptor``,
+``anchor-points-N``) and must score at chance on a featbench-2 benchmark, whose transformed
+shapes are placed by a random rigid motion.  Boards mark them.
 """
 
 from __future__ import annotations
@@ -34,6 +39,9 @@ CITE = {
     "spin": "Johnson & Hebert, Using spin images for efficient object recognition in cluttered "
             "3D scenes, PAMI 21(5), 1999",
     "hog": "Zaharescu et al., CVPR 2009 (MeshHOG)",
+    "xyz": "sanity baseline: centred vertex coordinates (reads the coordinate frame only)",
+    "anchor": "sanity baseline: vertices nearest to fixed 3D anchors (reads the coordinate "
+              "frame only)",
 }
 
 
@@ -49,6 +57,8 @@ class Entry:
     label: str
     detector: tuple[str, MethodConfig] | None = None  # (class path, config)
     descriptor: tuple[str, MethodConfig] | None = None
+    #: A check of the benchmark rather than a method: must score at chance (boards mark it).
+    sanity: bool = False
 
     def with_params(self, **params: Any) -> Entry:
         """A copy whose detector and descriptor configs take the given parameters (when they
@@ -104,8 +114,24 @@ _SIHKS = ("hks.SIHKS", _cfg("si-hks", k=K_EIG, n_freq=6, tau_min=1.0, tau_max=25
 
 
 def _point(name: str, summary: str, cite: str, det: tuple[str, MethodConfig],
-           label: str = RE) -> Entry:
-    return Entry(name, "point-detection", 1, summary, CITE[cite], label, detector=det)
+           label: str = RE, sanity: bool = False) -> Entry:
+    return Entry(name, "point-detection", 1, summary, CITE[cite], label, detector=det,
+                 sanity=sanity)
+
+
+_XYZ = ("xyz_descriptor.XYZDescriptor", _cfg("xyz-descriptor"))
+#: anchor-points-N: the box (x0, y0, z0, x1, y1, z1) in absolute mesh units, the bounding box
+#: of the built-in human null rounded outward to 5 units (anchor_points.py), and the seed
+ANCHOR_BOX = (-80.0, -20.0, 0.0, 80.0, 15.0, 180.0)
+ANCHOR_SEED = 0
+
+
+def _anchor(n: int) -> Entry:
+    return _point(f"anchor-points-{n}", f"vertices nearest to {n} fixed 3D anchors (sanity: "
+                  "chance level)", "anchor",
+                  ("anchor_points.AnchorPoints", _cfg(f"anchor-points-{n}", n=n,
+                                                      box=ANCHOR_BOX, seed=ANCHOR_SEED)),
+                  label="faithful", sanity=True)
 
 
 def _entries() -> dict[str, Entry]:
@@ -158,6 +184,17 @@ def _entries() -> dict[str, Entry]:
               detector=_MESHDOG_GAUSS,
               descriptor=("mesh_hog.MeshHoG", _cfg("mesh-hog-gauss", function="gauss",
                                                    area_fraction=0.03))),
+        _anchor(250),
+        Entry("xyz-descriptor", "point-description", 1,
+              "centred vertex coordinates at meshdog-mean points (sanity: chance level)",
+              CITE["xyz"], "faithful", detector=_MESHDOG_MEAN, descriptor=_XYZ, sanity=True),
+        Entry("region-xyz-descriptor", "region-description", 1,
+              "area-weighted mean centred coordinates over shape-mser-vw-hks regions "
+              "(sanity: chance level)", CITE["xyz"], "faithful", detector=_MSER_VW,
+              descriptor=_XYZ, sanity=True),
+        Entry("dense-xyz-descriptor", "dense-description", 1,
+              "centred vertex coordinates at every vertex (sanity: chance level)",
+              CITE["xyz"], "faithful", descriptor=_XYZ, sanity=True),
     ]
     return {x.name: x for x in e}
 
@@ -168,12 +205,17 @@ _SIZED = {"random": ("random_points.RandomPoints", "area-weighted random valid v
           "fps": ("fps.FarthestPoints", "farthest-point sampling, edge-graph Dijkstra", "fps",
                   "faithful")}
 _SIZED_RE = re.compile(r"^(random|fps)-([1-9][0-9]{0,5})$")
+_ANCHOR_RE = re.compile(r"^anchor-points-([1-9][0-9]{0,5})$")
 
 
 def get(name: str) -> Entry:
-    """The entry called ``name`` (``random-N``/``fps-N`` for any N); KeyError if unknown."""
+    """The entry called ``name`` (``random-N``/``fps-N``/``anchor-points-N`` for any N);
+    KeyError if unknown."""
     if name in REGISTRY:
         return REGISTRY[name]
+    a = _ANCHOR_RE.match(name)
+    if a:
+        return _anchor(int(a.group(1)))
     m = _SIZED_RE.match(name)
     if m:
         path, what, cite, label = _SIZED[m.group(1)]
@@ -186,4 +228,12 @@ def get(name: str) -> Entry:
 
 def names() -> list[str]:
     return list(REGISTRY)
+
+
+def is_sanity(name: str) -> bool:
+    """Whether ``name`` is a registered sanity baseline (False for unknown names)."""
+    try:
+        return get(name).sanity
+    except KeyError:
+        return False
 
