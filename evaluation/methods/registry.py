@@ -120,17 +120,17 @@ def _point(name: str, summary: str, cite: str, det: tuple[str, MethodConfig],
 
 
 _XYZ = ("xyz_descriptor.XYZDescriptor", _cfg("xyz-descriptor"))
-#: anchor-points-N: the box (x0, y0, z0, x1, y1, z1) in absolute mesh units, the bounding box
-#: of the built-in human null rounded outward to 5 units (anchor_points.py), and the seed
-ANCHOR_BOX = (-80.0, -20.0, 0.0, 80.0, 15.0, 180.0)
-ANCHOR_SEED = 0
+#: anchor-points-N (anchor_points.py): the anchor box (x0, y0, z0, x1, y1, z1) and its cell
+#: side in absolute mesh units (a cube of side 900 about the built-in null's centroid), the
+#: surface shell in units of the shape's e_avg, the seed and the level cap
+ANCHOR = {"box": (-450.0, -450.0, -350.0, 450.0, 450.0, 550.0), "cell": 10.0, "shell": 1.0,
+          "seed": 0, "max_levels": 400}
 
 
 def _anchor(n: int) -> Entry:
-    return _point(f"anchor-points-{n}", f"vertices nearest to {n} fixed 3D anchors (sanity: "
-                  "chance level)", "anchor",
-                  ("anchor_points.AnchorPoints", _cfg(f"anchor-points-{n}", n=n,
-                                                      box=ANCHOR_BOX, seed=ANCHOR_SEED)),
+    return _point(f"anchor-points-{n}", f"{n} vertices nearest to anchors fixed in 3D space, "
+                  "on the surface (sanity: chance level)", "anchor",
+                  ("anchor_points.AnchorPoints", _cfg(f"anchor-points-{n}", n=n, **ANCHOR)),
                   label="faithful", sanity=True)
 
 

@@ -16,7 +16,7 @@ import pytest
 import trimesh
 
 from evaluation.methods import cache, registry
-from evaluation.methods.anchor_points import anchors
+from evaluation.methods.anchor_points import AnchorGrid
 from evaluation.methods.base import PointFeatures, RegionFeatures
 from evaluation.methods.random_points import random_points
 from evaluation.types import Shape
@@ -90,38 +90,83 @@ def test_xyz_points_and_regions():
         np.testing.assert_allclose(rows[i], expect, atol=1e-6)
 
 
-def test_anchors_are_fixed_points_of_space():
-    box = registry.get("anchor-points-250").detector[1]["box"]
-    a = anchors(250, box, 0)
-    assert a.shape == (250, 3)
-    lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
-    assert (a >= lo).all() and (a <= hi).all()
-    np.testing.assert_array_equal(a, anchors(250, box, 0))
-    np.testing.assert_array_equal(a[:40], anchors(40, box, 0))  # N only truncates the cloud
-    assert not np.allclose(a, anchors(250, box, 1))
+def test_the_anchor_cloud_is_fixed_in_space():
+    cfg = registry.get("anchor-points-250").detector[1]
+    grid = AnchorGrid.make(cfg["box"], cfg["cell"])
+    assert grid.n_cells == 90**3
+    every = np.arange(grid.n_cells)
+    a0 = grid.anchors(0, 0, every)
+    # each anchor lies in its own cell, whichever cells are asked for
+    ijk = np.floor((a0 - grid.lo) / grid.cell).astype(np.int64)
+    np.testing.assert_array_equal(np.ravel_multi_index(ijk.T, grid.shape), every)
+    some = np.sort(np.random.default_rng(1).choice(grid.n_cells, 500, replace=False))
+    np.testing.assert_array_equal(grid.anchors(0, 0, some), a0[some])
+    assert not np.allclose(grid.anchors(1, 0, some), a0[some])  # a new level, new points
+    assert not np.allclose(grid.anchors(0, 1, some), a0[some])  # a new seed
+    # cells meeting a box: exactly those whose cube intersects it
+    got = grid.cells_meeting((-3.0, 12.0, 95.0), (25.0, 12.5, 130.0))
+    corner = np.stack(np.unravel_index(every, grid.shape), 1) * grid.cell + grid.lo
+    meet = ((corner <= [25.0, 12.5, 130.0]) & (corner + grid.cell >= [-3.0, 12.0, 95.0])).all(1)
+    np.testing.assert_array_equal(got, np.flatnonzero(meet))
     for bad in ((0, 0, 0, 1, 1), (0, 0, 0, 1, 0, 1), (0, 0, float("nan"), 1, 1, 1)):
         with pytest.raises(ValueError, match="box"):
-            anchors(10, bad, 0)
-    with pytest.raises(ValueError, match="count"):
-        anchors(0, box, 0)
+            AnchorGrid.make(bad, 1.0)
+    with pytest.raises(ValueError, match="cell"):
+        AnchorGrid.make((0, 0, 0, 1, 1, 1), 0.0)
+
+
+def test_anchor_points_are_the_nearest_vertices_of_the_surface_anchors():
+    """Against a reference that looks at every cell of a small box (no bounding-box cut)."""
+    from scipy.spatial import cKDTree
+
+    s = human_sized_sphere()
+    entry = registry.get("anchor-points-60").with_params(
+        box=(-100.0, -100.0, -20.0, 100.0, 100.0, 200.0), cell=10.0)
+    det, _ = entry.build()
+    f = det.detect(s, np.random.default_rng(0))
+    cfg = entry.detector[1]
+    grid = AnchorGrid.make(cfg["box"], cfg["cell"])
+    delta = cfg["shell"] * cache.mesh_data(s).e_avg
+    tree = cKDTree(s.vertices)
+    ref: list[int] = []
+    for level in range(cfg["max_levels"]):
+        d, j = tree.query(grid.anchors(level, cfg["seed"], np.arange(grid.n_cells)),
+                          distance_upper_bound=delta)
+        for v in j[np.isfinite(d)]:
+            if v not in ref:
+                ref.append(int(v))
+        if len(ref) >= 60:
+            break
+    np.testing.assert_array_equal(f.idx, ref[:60])
+    assert len(f) == 60 and (np.diff(f.score) < 0).all()
 
 
 def test_anchor_points_depend_on_placement_not_on_the_shape():
     s = human_sized_sphere()
     det, _ = registry.get("anchor-points-250").build()
+    cache.STATS.clear()
     f = det.detect(s, np.random.default_rng(0))
-    assert 100 < len(f) <= 250 and len(np.unique(f.idx)) == len(f)
-    # the nearest valid vertex of each anchor, repeats dropped, in the first anchor's order
-    a = anchors(250, registry.get("anchor-points-250").detector[1]["box"], 0)
-    d = np.linalg.norm(s.vertices[None] - a[:, None], axis=2)
-    nearest = d.argmin(axis=1)
-    _, first = np.unique(nearest, return_index=True)
-    np.testing.assert_array_equal(f.idx, nearest[np.sort(first)])
+    assert len(f) == 250 and "anchor_fallback" not in cache.STATS
     # the rng is unused, and a copy in the same frame gets the same points
-    np.testing.assert_array_equal(det.detect(s, np.random.default_rng(9)).idx, f.idx)
+    np.testing.assert_array_equal(det.detect(Shape(s.vertices.copy(), s.faces),
+                                             np.random.default_rng(9)).idx, f.idx)
     # moved, the same anchors pick other vertices: the "detector" follows the frame
     g = det.detect(rigid(s), np.random.default_rng(0))
-    assert len(np.intersect1d(g.idx, f.idx)) < 0.2 * len(f)
+    assert len(g) == 250 and len(np.intersect1d(g.idx, f.idx)) < 0.2 * len(f)
+    # points on the surface anchors are spread by area, not bunched at the extremities:
+    # the top fifth of the height holds about its share of the area
+    mass = cache.mesh_data(s).mass
+    z = s.vertices[:, 2]
+    top = z > np.quantile(z, 0.8)
+    share = mass[top].sum() / mass.sum()
+    assert abs(top[f.idx].mean() - share) < 4 * np.sqrt(share * (1 - share) / len(f))
+
+
+def test_a_shape_far_smaller_than_a_cell_falls_back_and_is_counted():
+    det, _ = registry.get("anchor-points-250").build()
+    cache.STATS.clear()
+    f = det.detect(bumpy_sphere(3), np.random.default_rng(0))  # radius ~1, cells of 10
+    assert 1 <= len(f) <= 250 and cache.STATS.get("anchor_fallback") == 1
 
 
 def test_random_points_is_the_baseline_sampler():
