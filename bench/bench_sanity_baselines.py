@@ -9,7 +9,8 @@ and are far from it on ``still``; rotation-invariant detectors (``harris3d-ring1
 ``meshdog-mean``) must barely change.  Results are kept under ``--work`` and reused.
 
     nice .venv/bin/python bench/bench_sanity_baselines.py --work /tmp/sanity \\
-        [--classes isometry,noise] [--methods anchor-points-250,dense-xyz-descriptor]
+        [--classes isometry,noise] [--methods anchor-points-250,dense-xyz-descriptor] \\
+        [--only-classes noise,holes]
 """
 
 from __future__ import annotations
@@ -46,6 +47,26 @@ def build_pair(work: Path, classes: list[str] | None) -> dict[str, Path]:
     return out
 
 
+def subset(root: Path, classes: list[str]) -> Path:
+    """A copy of ``root`` restricted to ``classes`` (manifest filtered, files linked): for
+    the costly methods, on fewer shapes of the same build."""
+    out = root.with_name(f"{root.name}-{'-'.join(classes)}")
+    if (out / "benchmark.json").exists():
+        return out
+    raw = json.loads((root / "benchmark.json").read_text())
+    raw["shapes"] = [s for s in raw["shapes"] if s["class"] in ("null", *classes)]
+    raw["classes"] = [c for c in raw["classes"] if c in classes]
+    for sub in ("shapes", "groundtruth"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+        for s in raw["shapes"]:
+            ext = ".off" if sub == "shapes" else ".npz"
+            src = root / sub / f"{s['id']}{ext}"
+            if src.exists() and not (out / sub / src.name).exists():
+                (out / sub / src.name).symlink_to(src.resolve())
+    (out / "benchmark.json").write_text(json.dumps(raw, indent=1) + "\n")
+    return out
+
+
 def score(name: str, root: Path, work: Path, cache: Path) -> dict:
     """Run the baseline on ``root`` and score it (reusing earlier files)."""
     from evaluation.evaluate import evaluate
@@ -55,7 +76,7 @@ def score(name: str, root: Path, work: Path, cache: Path) -> dict:
     from evaluation.methods.runner import run_baseline
 
     sub = work / f"{root.name}.{name}.zip"
-    res = work / f"{root.name}.{name}.result.json"
+    res = work / f"{root.name}.{name}.result.json"  # root.name tells a subset apart
     if res.exists():
         return json.loads(res.read_text())
     t = time.perf_counter()
@@ -89,12 +110,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--classes", help="comma-separated (default: the 11 SHREC'11 classes)")
     ap.add_argument("--methods", default=",".join(DEFAULT_METHODS))
     ap.add_argument("--cache", type=Path, help="eigenpair cache (default WORK/eig)")
+    ap.add_argument("--only-classes", help="score on these classes of the builds only "
+                    "(comma-separated; a filtered copy of each build)")
     args = ap.parse_args(argv)
     from evaluation.methods import registry
     from evaluation.protocol import TABLE_ROW_ORDER
 
     args.work.mkdir(parents=True, exist_ok=True)
     roots = build_pair(args.work, args.classes.split(",") if args.classes else None)
+    if args.only_classes:
+        roots = {t: subset(r, args.only_classes.split(",")) for t, r in roots.items()}
     cache = args.cache or args.work / "eig"
     for name in args.methods.split(","):
         entry = registry.get(name)
