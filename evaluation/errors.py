@@ -64,3 +64,8 @@ class InvalidInput(Exception):
 
 class BenchmarkError(Exception):
     """A benchmark directory is missing files or is inconsistent (organiser error)."""
+
+
+class ReadFailure(Exception):
+    """Reading an input failed on our side (out of memory, a disk or I/O error), not
+    because of its content: callers retry or answer "unavailable", never "invalid"."""

@@ -11,7 +11,7 @@ from typing import BinaryIO
 
 from app.services.errors import InvalidSubmission, ServiceError, TooLarge
 from evaluation.io.benchmark import Manifest
-from evaluation.io.formats import Bundle, read_bundle
+from evaluation.io.formats import Bundle, check
 
 MAX_REPORTED = 1000
 STAGED_NAME = "submission.zip"
@@ -68,7 +68,7 @@ def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**2
 
 def validate(staged: Staged, manifest: Manifest) -> Bundle:
     """The ``featbench validate`` check on the public manifest; raises the located report."""
-    bundle = read_bundle(staged.path, manifest)
+    bundle = check(staged.path, manifest)
     errors = bundle.errors
     if errors:
         raise InvalidSubmission(

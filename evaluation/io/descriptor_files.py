@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 from collections import Counter
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import numpy.typing as npt
@@ -123,6 +124,99 @@ def read_txt(raw: bytes, file: str, shape_id: str, expected_rows: int | None,
     if width == 0:
         return np.zeros((0, 0))
     return values.reshape(len(lines), width)
+
+
+#: Bytes of ``.desc.txt`` text parsed at a time (whole lines): the tokens of one chunk are
+#: the only per-value Python objects, so memory stays bounded whatever the file size.
+TXT_CHUNK_BYTES = 2**20
+
+
+def scan_txt_stream(open_chunks: Callable[[], Iterable[bytes]], file: str, shape_id: str,
+                    expected_rows: int | None, problems: list[Problem], budget: int,
+                    keep: bool = True) -> DescArray | tuple[int, int] | None:
+    """:func:`read_txt` on text streamed as whole-line chunks, in two passes.
+
+    ``open_chunks()`` starts the stream again (the first pass counts rows and their widths,
+    the second reports rows off the most common width and parses the values).  The problems
+    are those of :func:`read_txt` (ROW_WIDTH, then NOT_A_NUMBER, then ROW_COUNT; at most
+    ``budget`` of each located kind).  Returns the ``(rows, width)`` float64 array (with
+    ``keep``), or ``(rows, width)`` without it, or ``None`` when unusable.
+    """
+    widths: Counter[int] = Counter()
+    n_rows = 0
+    offset = 0
+    for chunk in open_chunks():
+        try:
+            text = chunk.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            from evaluation.io.index_text import _decode_message
+
+            problems.append(Problem("NOT_TEXT", "not UTF-8/ASCII text: "
+                                    f"{_decode_message(exc, offset)}", shape_id=shape_id,
+                                    file=file))
+            return None
+        offset += len(chunk)
+        for line in text.splitlines():
+            w = len(line.split("#", 1)[0].replace(",", " ").split())
+            if w:
+                widths[w] += 1
+                n_rows += 1
+    width = widths.most_common(1)[0][0] if widths else 0
+    row_width: list[Problem] = []
+    not_number: list[Problem] = []
+    failed = False
+    out = np.empty((n_rows, width), dtype=np.float64) if keep and len(widths) == 1 else None
+    row = 0
+    line0 = 0
+    for chunk in open_chunks():
+        lines = chunk.decode("utf-8").splitlines()
+        flat: list[str] = []
+        rows_here: list[tuple[int, list[str]]] = []
+        for ln, line in enumerate(lines, start=line0 + 1):
+            toks = line.split("#", 1)[0].replace(",", " ").split()
+            if not toks:
+                continue
+            rows_here.append((ln, toks))
+            if len(toks) != width:
+                if len(row_width) < budget:
+                    row_width.append(Problem("ROW_WIDTH", f"{len(toks)} values, the other "
+                                             f"rows have {width}", shape_id=shape_id,
+                                             file=file, line=ln))
+            else:
+                flat.extend(toks)
+        line0 += len(lines)
+        if len(widths) > 1:  # unusable anyway: only the located problems are wanted
+            flat = [t for _, toks in rows_here for t in toks]
+        try:
+            values = np.array(flat, dtype=np.float64)
+        except ValueError:
+            failed = True
+            for ln, toks in rows_here:
+                for col, tok in enumerate(toks, start=1):
+                    try:
+                        float(tok)
+                    except ValueError:
+                        if len(not_number) < budget:
+                            not_number.append(Problem("NOT_A_NUMBER", f"{tok!r} is not a "
+                                                      "number", shape_id=shape_id, file=file,
+                                                      line=ln, column=col))
+            continue
+        if out is not None and not failed:
+            k = len(rows_here)
+            out[row:row + k] = values.reshape(k, width)
+            row += k
+        del flat, rows_here, values
+    problems += row_width
+    problems += not_number
+    if expected_rows is not None and n_rows != expected_rows:
+        problems.append(Problem("ROW_COUNT", f"has {n_rows} rows, expected {expected_rows}",
+                                shape_id=shape_id, file=file))
+    if row_width or not_number or failed or (expected_rows is not None
+                                             and n_rows != expected_rows):
+        return None
+    if width == 0:
+        return np.zeros((0, 0)) if keep else (0, 0)
+    return out if keep else (n_rows, width)
 
 
 def check_rows(arr: DescArray, file: str, shape_id: str, problems: list[Problem]) -> int:

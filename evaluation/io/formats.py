@@ -30,11 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from evaluation.errors import Problem
+from evaluation.errors import Problem, ReadFailure
 from evaluation.io import descriptor_files as D
+from evaluation.io import index_text
 from evaluation.io.benchmark import Manifest
-from evaluation.metrics.regions import dedupe_regions
-from evaluation.metrics.repeatability import dedupe
 from evaluation.protocol import TRACKS
 from evaluation.types import IndexArray
 
@@ -46,7 +45,6 @@ DETECTION_SUFFIX = {
     "point-detection": ".pts", "point-description": ".pts",
     "region-detection": ".regions", "region-description": ".regions",
 }
-_INT_RE = re.compile(r"^[+-]?\d+$")
 MAX_PROBLEMS = 1000
 
 
@@ -62,6 +60,28 @@ class Limits:
     #: (platform.md U1: 4 GiB per dense upload)
     max_dense_entry_bytes: int = 4 * 2**30
     max_dense_total_bytes: int = 4 * 2**30
+    #: one ``.pts`` / ``.regions`` member (an index file holds at most a few MB in practice)
+    max_detection_bytes: int = 64 * 2**20
+    #: members per bundle: ``entries_per_shape`` x shapes + 1 (the manifest)
+    entries_per_shape: int = 3
+
+    def max_entries(self, n_shapes: int) -> int:
+        return self.entries_per_shape * n_shapes + 1
+
+    def member_limit(self, name: str, track: str | None) -> int:
+        """The uncompressed size allowed for member ``name`` of a bundle of ``track``."""
+        if name == MANIFEST_NAME:
+            return self.max_manifest_bytes
+        if name.endswith((".pts", ".regions")):
+            return min(self.max_entry_bytes, self.max_detection_bytes)
+        if name.endswith(D.NPY) and track in (None, "dense-description"):
+            return max(self.max_entry_bytes, self.max_dense_entry_bytes)
+        return self.max_entry_bytes
+
+    def total_limit(self, track: str | None) -> int:
+        if track in (None, "dense-description"):
+            return max(self.max_total_bytes, self.max_dense_total_bytes)
+        return self.max_total_bytes
 
 
 class Descriptors(MutableMapping[str, np.ndarray]):
@@ -153,10 +173,13 @@ class Bundle:
 class _Source:
     """Uniform, size-limited access to the members of a zip or a directory."""
 
-    def __init__(self, path: Path, limits: Limits, problems: list[Problem]):
+    def __init__(self, path: Path, limits: Limits, problems: list[Problem],
+                 max_entries: int | None = None):
         self.path = path
         self.limits = limits
         self.problems = problems
+        self.max_entries = max_entries
+        self.refused = False  # the whole bundle was refused before any member was read
         self._zip: zipfile.ZipFile | None = None
         self.names: list[str] = []
         self.rejected: set[str] = set()
@@ -169,13 +192,51 @@ class _Source:
                     self._bad("UNSAFE_MEMBER", p.name, "directories are not accepted")
                 else:
                     self.names.append(p.name)
+            if not self._entries_ok(len(self.names) + len(self.rejected), path.name):
+                self.names = []
         else:
+            if not self._directory_ok():
+                return
             try:
                 self._zip = zipfile.ZipFile(path)
             except Exception as exc:  # a hostile archive can make zipfile raise anything
                 self._bad("BAD_ARCHIVE", path.name, f"not a readable zip file: {exc}")
                 return
+            if not self._entries_ok(len(self._zip.filelist), path.name):
+                return
             self._check_zip()
+
+    def _entries_ok(self, n: int, file: str) -> bool:
+        """The entry-count rule: at most ``max_entries`` members (3 per shape + manifest)."""
+        if self.max_entries is None or n <= self.max_entries:
+            return True
+        self.problems.append(Problem(
+            "TOO_MANY_MEMBERS", f"{n} members; a submission holds at most {self.max_entries} "
+            f"({self.limits.entries_per_shape} per shape of the benchmark and the manifest)",
+            file=file))
+        self.refused = True
+        return False
+
+    def _directory_ok(self) -> bool:
+        """Check the zip's end record (entry count, directory size) before ``zipfile``
+        builds an object per entry; an unreadable record is left to ``zipfile``."""
+        if self.max_entries is None:
+            return True
+        found = zip_directory(self.path)
+        if found is None:
+            return True
+        entries, cd_size = found
+        if not self._entries_ok(entries, self.path.name):
+            return False
+        # a central directory entry is 46 bytes plus its name and fields: names here are
+        # shape ids, so 1 KiB per entry is generous; a larger directory lies about its count
+        if cd_size > 1024 * self.max_entries:
+            self.problems.append(Problem(
+                "TOO_MANY_MEMBERS", f"the zip directory holds {cd_size} bytes, more than "
+                f"{self.max_entries} members need", file=self.path.name))
+            self.refused = True
+            return False
+        return True
 
     def _bad(self, code: str, file: str, message: str) -> None:
         self.problems.append(Problem(code, message, file=file))
@@ -235,10 +296,10 @@ class _Source:
             self._bad("MEMBER_TOO_LARGE", name, f"{info.file_size} bytes uncompressed, "
                       f"limit {entry_limit}")
             return
-        if info.compress_size and info.file_size / info.compress_size > self.limits.max_ratio \
-                and info.file_size > 2**20:
+        if info.file_size > self.limits.max_ratio * max(info.compress_size, 1):  # every member
             self._bad("COMPRESSION_RATIO", name, "compression ratio above "
-                      f"{self.limits.max_ratio:g}:1 (zip bomb protection)")
+                      f"{self.limits.max_ratio:g}:1 (zip bomb protection; store such a member "
+                      "uncompressed, zip -0)")
             return
         seen.add(name.lower())
         self.names.append(name)
@@ -273,6 +334,23 @@ class _Source:
         """The archive member behind a bundle file name (the same, except in .npz forms)."""
         return name
 
+    def declared_size(self, name: str) -> int | None:
+        """The uncompressed size the archive declares for a member (None if unknown)."""
+        if self._zip is not None:
+            try:
+                return int(self._zip.getinfo(self._member(name)).file_size)
+            except KeyError:
+                return None
+        try:
+            return (self.path / name).stat().st_size
+        except OSError:
+            return None
+
+    def lines(self, name: str, limit: int, total_limit: int, count: bool = True) -> _Lines:
+        """The member as whole-line chunks, counted against ``limit`` and (``count``) the
+        bundle's total."""
+        return _Lines(self, name, limit, total_limit, count)
+
     def count(self, nbytes: int, name: str, total_limit: int) -> bool:
         """Add streamed bytes to the total; False (and a problem) above ``total_limit``."""
         self._total += nbytes
@@ -305,56 +383,75 @@ class _Source:
             self._zip.close()
 
 
-def _tokens(text: str) -> Iterator[tuple[int, int, str]]:
-    """(line, column, token) of every whitespace-separated token, 1-based, '#' comments."""
-    for ln, line in enumerate(text.splitlines(), start=1):
-        line = line.split("#", 1)[0].replace(",", " ")  # CSV rows are accepted too
-        for col, tok in enumerate(line.split(), start=1):
-            yield ln, col, tok
+class _Lines:
+    """A member streamed as whole-line chunks (:func:`index_text.line_chunks`).
+
+    Iterating yields the chunks; a failure (unreadable, too large, over the bundle's total)
+    is reported as the member's problem and sets ``failed`` (what was read is then void).
+    Memory and disk errors are ours, not the submission's: they propagate.
+    """
+
+    def __init__(self, src: _Source, name: str, limit: int, total_limit: int,
+                 count: bool = True):
+        self.src, self.name, self.limit, self.total_limit = src, name, limit, total_limit
+        self.count = count
+        self.failed = False
+
+    def _fail(self, code: str, message: str) -> None:
+        self.failed = True
+        self.src._bad(code, self.name, message)
+
+    def __iter__(self) -> Iterator[bytes]:
+        try:
+            fh = self.src.open_member(self.name)
+        except Exception as exc:  # noqa: BLE001 - zlib.error, bad headers, ...
+            _raise_if_ours(exc)
+            self._fail("UNREADABLE_MEMBER", f"cannot be read: {exc!r}")
+            return
+        with fh:
+            try:
+                for chunk in index_text.line_chunks(fh.read, self.limit):
+                    if self.count and not self.src.count(len(chunk), self.name,
+                                                         self.total_limit):
+                        self.failed = True
+                        return
+                    yield chunk
+            except index_text.TooLong:
+                self._fail("MEMBER_TOO_LARGE", f"larger than the limit of {self.limit} bytes")
+            except Exception as exc:  # noqa: BLE001 - a corrupt stream may raise anything
+                _raise_if_ours(exc)
+                self._fail("UNREADABLE_MEMBER", f"cannot be read: {exc!r}")
 
 
-def _parse_index(tok: str) -> tuple[int | None, bool]:
-    """Integer value of a token and whether it was written as a float (``12.0``, ``1.2e+01``)."""
-    if _INT_RE.match(tok):
-        return int(tok), False
-    try:
-        v = float(tok)
-    except ValueError:
-        return None, False
-    if np.isfinite(v) and v == int(v):
-        return int(v), True
-    return None, False
+def _raise_if_ours(exc: BaseException) -> None:
+    """Memory and operating-system failures are infrastructure: never the submission's."""
+    if isinstance(exc, MemoryError) or (isinstance(exc, OSError) and exc.errno is not None):
+        raise ReadFailure(f"{type(exc).__name__}: {exc}") from exc
 
 
-def _parse_index_lines(text: str, file: str, shape_id: str, n_vertices: int, base: int,
-                       problems: list[Problem], one_per_line: bool) -> list[list[int]]:
-    """Parse indices per line (regions) or as one list (points), reporting every problem."""
-    lines: dict[int, list[int]] = {}
-    floats = 0
-    for ln, col, tok in _tokens(text):
-        val, was_float = _parse_index(tok)
-        if (val is None or not 0 <= val - base < n_vertices) and len(problems) >= MAX_PROBLEMS:
-            continue  # read_bundle keeps only the first MAX_PROBLEMS: don't build the rest
-        if val is None:
-            problems.append(Problem("NOT_AN_INTEGER", f"{tok!r} is not a vertex index",
-                                    shape_id=shape_id, file=file, line=ln, column=col))
-            continue
-        floats += was_float
-        idx = val - base
-        if not 0 <= idx < n_vertices:
-            problems.append(Problem(
-                "INDEX_OUT_OF_RANGE",
-                f"index {val} is outside [{base}, {n_vertices - 1 + base}] "
-                f"(shape has {n_vertices} vertices, index_base {base})",
-                shape_id=shape_id, file=file, line=ln, column=col))
-            continue
-        lines.setdefault(ln, []).append(idx)
-    if floats:
-        problems.append(Problem("FLOAT_INDEX", f"{floats} indices written as floats were read "
-                                "as integers", severity="warning", shape_id=shape_id, file=file))
-    if one_per_line:
-        return [v for _, v in sorted(lines.items())]
-    return [[i for _, v in sorted(lines.items()) for i in v]]
+def zip_directory(path: Path) -> tuple[int, int] | None:
+    """(entries, central directory bytes) from a zip's end record (zip64 too), read before
+    ``zipfile`` parses the directory; ``None`` when there is no readable end record."""
+    size = path.stat().st_size
+    tail_len = min(size, 22 + 0xFFFF)  # the end record and its comment
+    with open(path, "rb") as f:
+        f.seek(size - tail_len)
+        tail = f.read(tail_len)
+        i = tail.rfind(b"PK\x05\x06")
+        if i < 0 or len(tail) - i < 22:
+            return None
+        entries = int.from_bytes(tail[i + 10:i + 12], "little")
+        cd_size = int.from_bytes(tail[i + 12:i + 16], "little")
+        if (entries == 0xFFFF or cd_size == 0xFFFFFFFF) and i >= 20 \
+                and tail[i - 20:i - 16] == b"PK\x06\x07":
+            off = int.from_bytes(tail[i - 12:i - 4], "little")
+            if 0 <= off < size:
+                f.seek(off)
+                rec = f.read(56)
+                if len(rec) == 56 and rec[:4] == b"PK\x06\x06":
+                    entries = int.from_bytes(rec[32:40], "little")
+                    cd_size = int.from_bytes(rec[40:48], "little")
+    return entries, cd_size
 
 
 def _read_manifest(src: _Source, problems: list[Problem]) -> dict[str, Any] | None:
@@ -382,8 +479,13 @@ def _read_manifest(src: _Source, problems: list[Problem]) -> dict[str, Any] | No
 
 
 def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
-                limits: Limits | None = None, expect_track: str | None = None) -> Bundle:
+                limits: Limits | None = None, expect_track: str | None = None,
+                contents: bool = True) -> Bundle:
     """Read and validate a submission against a benchmark's public manifest.
+
+    Members are streamed in chunks of whole lines and parsed with numpy, so memory stays
+    bounded by the chunk, the limits and the (deduplicated) detections kept, whatever the
+    members hold.
 
     Parameters
     ----------
@@ -394,11 +496,22 @@ def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
     limits : Limits, optional
     expect_track : str, optional
         Reject other tracks.
+    contents : bool
+        Build the detections and descriptors for scoring (default).  False: validation
+        only (the upload check): the same errors, but regions and descriptors are not kept
+        and the warnings that need them (duplicate regions, invalid rows after
+        deduplication) are not computed, so memory never depends on the member sizes.
 
     Returns
     -------
     Bundle
         Always returned; check ``bundle.errors`` before scoring.
+
+    Raises
+    ------
+    ReadFailure
+        Reading failed on our side (out of memory, a disk or I/O error): not a problem of
+        the submission.
     """
     limits = limits or Limits()
     problems: list[Problem] = []
@@ -407,27 +520,62 @@ def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
     if not p.exists():
         problems.append(Problem("NOT_FOUND", f"{p} does not exist", file=str(p)))
         return bundle
-    src = _open_source(p, limits, problems)
+    src = None
     try:
-        _read_into(bundle, src, manifest, expect_track)
+        src = _open_source(p, limits, problems, limits.max_entries(len(manifest.shapes)))
+        if not src.refused:
+            _read_into(bundle, src, manifest, expect_track, contents)
+    except ReadFailure:
+        raise
     except Exception as exc:  # noqa: BLE001 - last resort: a report, never a crash
+        _raise_if_ours(exc)
         problems.append(Problem("UNREADABLE_MEMBER", f"cannot be read: {exc!r}", file=p.name))
     finally:
-        src.close()
-    problems[:] = [replace(q, file=src.display(q.file)) if q.file else q for q in problems]
+        if src is not None:
+            src.close()
+    if src is not None:
+        problems[:] = [replace(q, file=src.display(q.file)) if q.file else q for q in problems]
     del problems[MAX_PROBLEMS:]
     return bundle
 
 
-def _open_source(path: Path, limits: Limits, problems: list[Problem]) -> _Source:
+def peek_track(path: str | os.PathLike[str], manifest: Manifest, *,
+               limits: Limits | None = None) -> str | None:
+    """The track a bundle's manifest declares, reading nothing else (``None`` if it has no
+    readable manifest): lets a caller apply its per-track size limit before validating."""
+    limits = limits or Limits()
+    problems: list[Problem] = []
+    p = Path(path)
+    if not p.exists():
+        return None
+    src = None
+    try:
+        src = _open_source(p, limits, problems, limits.max_entries(len(manifest.shapes)))
+        if src.refused:
+            return None
+        data = _read_manifest(src, problems)
+    except ReadFailure:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the full read reports it
+        _raise_if_ours(exc)
+        return None
+    finally:
+        if src is not None:
+            src.close()
+    track = data.get("track") if data else None
+    return track if track in TRACKS else None
+
+
+def _open_source(path: Path, limits: Limits, problems: list[Problem],
+                 max_entries: int | None = None) -> _Source:
     """The reader of a bundle: zip or directory, or a single ``.npz`` / ``.h5`` file."""
     kind = _sniff(path)
     if kind is not None:
         from evaluation.io import single_file
 
         cls = single_file.NpzSource if kind == "npz" else single_file.H5Source
-        return cls(path, limits, problems)
-    return _Source(path, limits, problems)
+        return cls(path, limits, problems, max_entries)
+    return _Source(path, limits, problems, max_entries)
 
 
 def _sniff(path: Path) -> str | None:
@@ -456,7 +604,7 @@ def _sniff(path: Path) -> str | None:
 
 
 def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
-               expect_track: str | None) -> None:
+               expect_track: str | None, contents: bool = True) -> None:
     problems = bundle.problems
     data = _read_manifest(src, problems)
     if data is None:
@@ -497,71 +645,68 @@ def _read_into(bundle: Bundle, src: _Source, manifest: Manifest,
             problems.append(Problem("MISSING_SHAPE", f"no {suffix} file for shape {entry.id}",
                                     shape_id=entry.id, file=fname))
             continue
-        raw = src.read(fname)
-        if raw is None:
-            continue
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            problems.append(Problem("NOT_TEXT", f"not UTF-8/ASCII text: {exc}",
-                                    shape_id=entry.id, file=fname))
-            continue
-        lists = _parse_index_lines(text, fname, entry.id, entry.n_vertices, bundle.index_base,
-                                   problems, one_per_line=suffix == ".regions")
-        rows[entry.id] = (_count_rows(text, suffix == ".regions"),
-                          _kept_rows(lists, suffix == ".regions"))
-        if suffix == ".pts":
-            pts, ndup = dedupe(np.asarray(lists[0], dtype=np.int64))
-            bundle.points[entry.id] = pts
-            if not len(pts):
-                problems.append(Problem("EMPTY_FILE", "no feature points (the shape scores 0)",
-                                        severity="warning", shape_id=entry.id, file=fname))
-        else:
-            regs, ndup, ndupv = dedupe_regions([np.asarray(r, dtype=np.int64) for r in lists])
-            bundle.regions[entry.id] = regs
-            if ndupv:
-                problems.append(Problem("DUPLICATE_INDEX", f"{ndupv} repeated vertex indices "
-                                        "inside regions were dropped", severity="warning",
-                                        shape_id=entry.id, file=fname))
-            if not regs:
-                problems.append(Problem("EMPTY_FILE", "no regions (the shape scores 0)",
-                                        severity="warning", shape_id=entry.id, file=fname))
-        bundle.n_duplicates[entry.id] = ndup
-        if ndup:
-            what = "points" if suffix == ".pts" else "regions"
-            problems.append(Problem("DUPLICATE_INDEX" if suffix == ".pts" else "DUPLICATE_REGION",
-                                    f"{ndup} repeated {what} dropped (first occurrence kept)",
-                                    severity="warning", shape_id=entry.id, file=fname))
-
-
+        _read_detections(bundle, src, fname, entry.id, entry.n_vertices,
+                         suffix == ".regions", contents, rows)
     if track in DESCRIPTION_TRACKS:
-        _read_descriptors(bundle, src, manifest, rows)
+        _read_descriptors(bundle, src, manifest, rows, contents)
 
 
-def _count_rows(text: str, one_per_line: bool) -> int:
-    """Detections in a file as written: tokens (points) or non-empty lines (regions)."""
-    if one_per_line:
-        return len({ln for ln, _, _ in _tokens(text)})
-    return sum(1 for _ in _tokens(text))
-
-
-def _kept_rows(lists: list[list[int]], one_per_line: bool) -> IndexArray:
-    """Positions of the detections kept by deduplication (first occurrences, in order)."""
-    if not one_per_line:
-        _, first = np.unique(np.asarray(lists[0], dtype=np.int64), return_index=True)
-        return np.sort(first).astype(np.int64)
-    seen: set[bytes] = set()
-    keep = []
-    for i, r in enumerate(lists):
-        key = np.unique(np.asarray(r, dtype=np.int64)).tobytes()
-        if key not in seen:
-            seen.add(key)
-            keep.append(i)
-    return np.asarray(keep, dtype=np.int64)
+def _read_detections(bundle: Bundle, src: _Source, fname: str, shape_id: str,
+                     n_vertices: int, is_regions: bool, contents: bool,
+                     rows: dict[str, tuple[int, IndexArray | None]]) -> None:
+    """Stream one ``.pts`` / ``.regions`` file through the index parser."""
+    problems = bundle.problems
+    limit = src.limits.member_limit(fname, bundle.track)
+    declared = src.declared_size(fname)
+    if declared is not None and declared > limit:  # before any byte is parsed
+        src._bad("MEMBER_TOO_LARGE", fname, f"{declared} bytes uncompressed, limit {limit}")
+        return
+    stream = src.lines(fname, limit, src.limits.total_limit(bundle.track))
+    scan = index_text.scan_indices(stream, fname, shape_id, n_vertices, bundle.index_base,
+                                   MAX_PROBLEMS - len(problems), is_regions,
+                                   keep=contents)
+    if stream.failed:
+        return
+    if scan.not_text is not None:
+        problems.append(Problem("NOT_TEXT", f"not UTF-8/ASCII text: {scan.not_text}",
+                                shape_id=shape_id, file=fname))
+        return
+    problems += scan.problems
+    if scan.n_floats:
+        problems.append(Problem("FLOAT_INDEX", f"{scan.n_floats} indices written as floats "
+                                "were read as integers", severity="warning",
+                                shape_id=shape_id, file=fname))
+    rows[shape_id] = (scan.n_rows, scan.kept_rows)
+    ndup = scan.n_duplicates
+    if not is_regions:
+        if scan.points is not None:
+            bundle.points[shape_id] = scan.points
+        if not scan.n_valid:
+            problems.append(Problem("EMPTY_FILE", "no feature points (the shape scores 0)",
+                                    severity="warning", shape_id=shape_id, file=fname))
+    else:
+        if scan.n_duplicate_vertices:
+            problems.append(Problem("DUPLICATE_INDEX", f"{scan.n_duplicate_vertices} repeated "
+                                    "vertex indices inside regions were dropped",
+                                    severity="warning", shape_id=shape_id, file=fname))
+        if scan.regions is not None:
+            bundle.regions[shape_id] = scan.regions
+        if not scan.n_valid:
+            problems.append(Problem("EMPTY_FILE", "no regions (the shape scores 0)",
+                                    severity="warning", shape_id=shape_id, file=fname))
+    if not contents:
+        return  # not deduplicated (validation only)
+    bundle.n_duplicates[shape_id] = ndup
+    if ndup:
+        what = "points" if not is_regions else "regions"
+        problems.append(Problem("DUPLICATE_INDEX" if not is_regions else "DUPLICATE_REGION",
+                                f"{ndup} repeated {what} dropped (first occurrence kept)",
+                                severity="warning", shape_id=shape_id, file=fname))
 
 
 def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
-                      rows: dict[str, tuple[int, IndexArray | None]]) -> None:
+                      rows: dict[str, tuple[int, IndexArray | None]],
+                      contents: bool = True) -> None:
     """Read every shape's descriptor file, check rows and widths, drop duplicates' rows."""
     problems = bundle.problems
     dense = bundle.track == "dense-description"
@@ -592,16 +737,29 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
             expected, keep = rows[entry.id]
         else:  # its detection file is missing or unreadable (already reported)
             expected, keep = None, None
-        if dense and have[0] == D.NPY:
-            _stream_dense(bundle, src, entry.id, fname, expected, widths)
+        limit = src.limits.member_limit(fname, bundle.track)
+        declared = src.declared_size(fname)
+        if declared is not None and declared > limit:  # the track's limit, before reading
+            src._bad("MEMBER_TOO_LARGE", fname, f"{declared} bytes uncompressed, limit {limit}")
             continue
-        raw = src.read(fname)
-        if raw is None:
+        if have[0] == D.NPY:
+            _stream_npy(bundle, src, entry.id, fname, expected, keep, widths,
+                        lazy=dense, contents=contents)
             continue
-        reader = D.read_npy if have[0] == D.NPY else D.read_txt
-        arr = reader(raw, fname, entry.id, expected, problems)
-        if arr is None:
+        total = src.limits.total_limit(bundle.track)
+        first = src.lines(fname, limit, total)
+        passes = iter([first, src.lines(fname, limit, total, count=False)])
+        got = D.scan_txt_stream(lambda p=passes: next(p), fname, entry.id, expected, problems,
+                                MAX_PROBLEMS, keep=contents)
+        if first.failed or got is None:
             continue
+        if not contents:
+            assert isinstance(got, tuple)
+            if got[0]:
+                widths[entry.id] = (fname, got[1])
+            continue
+        arr = got
+        assert isinstance(arr, np.ndarray)
         if dense and expected is not None and arr.shape[0] != expected:
             continue
         if len(arr):  # an empty .txt has no width
@@ -616,14 +774,17 @@ def _read_descriptors(bundle: Bundle, src: _Source, manifest: Manifest,
     D.check_widths(widths, problems)
 
 
-def _stream_dense(bundle: Bundle, src: _Source, shape_id: str, fname: str, expected: int,
-                  widths: dict[str, tuple[str, int]]) -> None:
-    """Validate a dense ``.desc.npy`` in row blocks; the array is re-read lazily to score."""
+def _stream_npy(bundle: Bundle, src: _Source, shape_id: str, fname: str,
+                expected: int | None, keep: IndexArray | None,
+                widths: dict[str, tuple[str, int]], *, lazy: bool, contents: bool) -> None:
+    """Validate a ``.desc.npy`` in row blocks (never held whole), then keep it for scoring:
+    re-read on each access (``lazy``, dense files) or loaded once, its kept rows only."""
     lim = src.limits
-    limit = max(lim.max_entry_bytes, lim.max_dense_entry_bytes)
+    limit = lim.member_limit(fname, bundle.track)
     try:
         fh = src.open_member(fname)
     except Exception as exc:  # noqa: BLE001 - zlib.error, bad headers, ...
+        _raise_if_ours(exc)
         bundle.problems.append(Problem("UNREADABLE_MEMBER", f"cannot be read: {exc!r}",
                                        shape_id=shape_id, file=fname))
         return
@@ -632,12 +793,23 @@ def _stream_dense(bundle: Bundle, src: _Source, shape_id: str, fname: str, expec
         nbytes = fh.tell() if hasattr(fh, "tell") else 0
     if res is None:
         return
-    if not src.count(nbytes, fname, max(lim.max_total_bytes, lim.max_dense_total_bytes)):
+    if not src.count(nbytes, fname, lim.total_limit(bundle.track)):
         return
     _, width, n_bad = res
     widths[shape_id] = (fname, width)
+    if not contents:
+        return
+    if lazy:
+        bundle.n_invalid_rows[shape_id] = n_bad
+        bundle.descriptors.set_lazy(shape_id, src.loader(fname, limit))
+        return
+    arr = src.loader(fname, limit)()
+    if keep is not None:
+        arr = arr[keep]
+        if n_bad:
+            n_bad = int(np.count_nonzero(~np.isfinite(arr).all(axis=1)))
     bundle.n_invalid_rows[shape_id] = n_bad
-    bundle.descriptors.set_lazy(shape_id, src.loader(fname, limit))
+    bundle.descriptors[shape_id] = arr
 
 
 def _is_descriptor_file(name: str) -> bool:
@@ -648,6 +820,13 @@ def validate(path: str | os.PathLike[str], manifest: Manifest, *,
              limits: Limits | None = None) -> list[Problem]:
     """Every problem of a submission (public part only: no ground truth is read)."""
     return read_bundle(path, manifest, limits=limits).problems
+
+
+def check(path: str | os.PathLike[str], manifest: Manifest, *,
+          limits: Limits | None = None) -> Bundle:
+    """Validation only (``read_bundle(contents=False)``): the errors, the track and the
+    method, in memory bounded by the chunk size whatever the bundle holds."""
+    return read_bundle(path, manifest, limits=limits, contents=False)
 
 
 def write_bundle(path: str | os.PathLike[str], track: str, method: str, *,

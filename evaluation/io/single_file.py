@@ -25,7 +25,7 @@ from __future__ import annotations
 import io
 import re
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ from evaluation.io.formats import MANIFEST_NAME, Limits, _Source
 
 #: key kind -> bundle file suffix
 KINDS = {"points": ".pts", "regions": ".regions", "descriptors": D.NPY}
+_ROWS = 65_536  # values (points) or regions turned into text at a time
 _KEY_RE = re.compile(r"^([^/\\]+)/(points|regions|regions_offsets|descriptors)$")
 
 
@@ -56,10 +57,13 @@ class _ArraySource(_Source):
 
     form = "single-file"
 
-    def __init__(self, path: Path, limits: Limits, problems: list[Problem]):
+    def __init__(self, path: Path, limits: Limits, problems: list[Problem],
+                 max_entries: int | None = None):
         self.path = path
         self.limits = limits
         self.problems = problems
+        self.max_entries = max_entries
+        self.refused = False
         self._zip = None
         self._total = 0
         self.names = []
@@ -130,8 +134,8 @@ class _ArraySource(_Source):
             val = arr.reshape(()).item()
             return val if isinstance(val, bytes) else str(val).encode()
         if name.endswith(".pts"):
-            arr = self._int_array(key, limit)
-            return None if arr is None else _as_text_rows(_index_tokens(arr.ravel()))
+            chunks = self._point_chunks(key, limit)
+            return None if chunks is None else b"".join(chunks)
         if name.endswith(".regions"):
             return self._regions(key, limit)
         if name.endswith(D.NPY):
@@ -155,11 +159,17 @@ class _ArraySource(_Source):
         return arr
 
     def _regions(self, key: str, limit: int) -> bytes | None:
+        chunks = self._region_chunks(key, limit)
+        return None if chunks is None else b"".join(chunks)
+
+    def _region_chunks(self, key: str, limit: int) -> Iterator[bytes] | None:
+        """The regions under ``key`` as the text of a ``.regions`` file, in chunks."""
         flat = self._int_array(key, limit, ndim=(1, 2))
         if flat is None:
             return None
         if flat.ndim == 2:  # one region per row
-            return _as_text_rows([" ".join(_index_tokens(r)) for r in flat])
+            return (_as_text_rows([" ".join(_index_tokens(r)) for r in flat[a:a + _ROWS]])
+                    for a in range(0, len(flat), _ROWS))
         okey = key + "_offsets"
         if not self._has(okey):
             self._problem("BAD_ARRAY", key, f"a 1-D regions array needs {okey} (r + 1 "
@@ -173,8 +183,30 @@ class _ArraySource(_Source):
             self._problem("BAD_ARRAY", okey, f"offsets must be integers rising from 0 to "
                           f"{len(flat)} (the length of {key})")
             return None
-        return _as_text_rows([" ".join(_index_tokens(flat[a:b]))
-                              for a, b in zip(off[:-1].tolist(), off[1:].tolist(), strict=True)])
+
+        def gen() -> Iterator[bytes]:
+            for r in range(0, len(off) - 1, _ROWS):
+                o = off[r:r + _ROWS + 1].tolist()
+                yield _as_text_rows([" ".join(_index_tokens(flat[a:b]))
+                                     for a, b in zip(o[:-1], o[1:], strict=True)])
+
+        return gen()
+
+    def _point_chunks(self, key: str, limit: int) -> Iterator[bytes] | None:
+        arr = self._int_array(key, limit)
+        if arr is None:
+            return None
+        flat = arr.ravel()
+        return (_as_text_rows(_index_tokens(flat[a:a + _ROWS]))
+                for a in range(0, len(flat), _ROWS))
+
+    def declared_size(self, name: str) -> int | None:
+        return None  # arrays are checked by their header (``_checked``) when read
+
+    def lines(self, name: str, limit: int, total_limit: int,
+              count: bool = True) -> _ArrayLines:
+        """Detection arrays as the text of the zip form, synthesised in chunks."""
+        return _ArrayLines(self, name, limit)
 
     def _checked(self, key: str, shape: tuple[int, ...], dtype: np.dtype, limit: int) -> bool:
         if dtype.hasobject or dtype.kind not in "biufSU" or dtype.fields is not None:
@@ -193,14 +225,35 @@ class _ArraySource(_Source):
         return True
 
 
+class _ArrayLines:
+    """``_Source.lines`` for arrays: text chunks of a points or regions array."""
+
+    def __init__(self, src: _ArraySource, name: str, limit: int):
+        self.src, self.name, self.limit = src, name, limit
+        self.failed = False
+
+    def __iter__(self) -> Iterator[bytes]:
+        key = self.src._files.get(self.name, self.name)
+        chunks = (self.src._point_chunks(key, self.limit) if self.name.endswith(".pts")
+                  else self.src._region_chunks(key, self.limit))
+        if chunks is None:
+            self.failed = True
+            return
+        yield from chunks
+
+
 class NpzSource(_ArraySource):
     """``.npz`` (``numpy.savez``): a zip of ``<key>.npy`` members, checked like a bundle."""
 
     def _open(self) -> list[str] | None:
+        if not self._directory_ok():
+            return None
         try:
             self._zip = zipfile.ZipFile(self.path)
         except Exception as exc:  # noqa: BLE001
             self._bad("BAD_ARCHIVE", self.path.name, f"not a readable .npz file: {exc}")
+            return None
+        if not self._entries_ok(len(self._zip.filelist), self.path.name):
             return None
         self.names = []
         self._check_zip()  # fills self.names with the accepted members
@@ -275,6 +328,8 @@ class H5Source(_ArraySource):
         keys: list[str] = []
         self._datasets: dict[str, Any] = {}
         self._walk(self._f, "", keys, depth=0)
+        if self.refused:
+            return None
         if "manifest" not in keys and "manifest" in self._f.attrs:
             keys.insert(0, "manifest")
         return keys
@@ -282,6 +337,8 @@ class H5Source(_ArraySource):
     def _walk(self, group: Any, prefix: str, keys: list[str], depth: int) -> None:
         h5py = self._h5py
         for name in sorted(group.keys()):
+            if self.refused:
+                return
             key = f"{prefix}{name}"
             link = group.get(name, getlink=True)
             if isinstance(link, h5py.SoftLink | h5py.ExternalLink):
@@ -295,6 +352,9 @@ class H5Source(_ArraySource):
                 else:
                     self._walk(obj, key + "/", keys, depth + 1)
                 continue
+            if self.max_entries is not None and len(keys) >= self.max_entries:
+                self._entries_ok(self.max_entries + 1, self.path.name)
+                return
             if obj.external or obj.is_virtual:
                 self._bad("UNSAFE_MEMBER", key, "external or virtual datasets are not accepted")
                 continue
