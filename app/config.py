@@ -57,6 +57,9 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(256 * MiB, gt=0)
     max_upload_bytes_dense: int = Field(4 * GiB, gt=0)
     upload_chunk_bytes: int = Field(8 * MiB, gt=0, le=8 * MiB)
+    #: Uploads handled at once per web process (staging, validation, storage); more wait
+    #: without holding a thread.
+    upload_concurrency: int = Field(2, ge=1)
     submissions_per_day: int = Field(5, ge=0)
     max_active: int = Field(2, ge=0)
 

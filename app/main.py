@@ -92,6 +92,14 @@ def create_app(settings: Settings | None = None,
     async def _db_down(request: Request, exc: sqlalchemy.exc.OperationalError) -> Response:
         return await _service(request, Unavailable.database())  # 503, not 500 (issue 10)
 
+    @app.exception_handler(sqlalchemy.exc.InterfaceError)
+    async def _db_gone(request: Request, exc: sqlalchemy.exc.InterfaceError) -> Response:
+        return await _service(request, Unavailable.database())  # a dropped connection
+
+    @app.exception_handler(sqlalchemy.exc.TimeoutError)
+    async def _pool_full(request: Request, exc: sqlalchemy.exc.TimeoutError) -> Response:
+        return await _service(request, Unavailable.busy())  # "QueuePool limit ... timed out"
+
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> Response:
         if portal_errors.is_page(request):

@@ -68,6 +68,11 @@ class Unavailable(ServiceError):
         return cls("the database is unreachable; nothing was changed, retry later",
                    retry_after=30)
 
+    @classmethod
+    def busy(cls) -> Unavailable:
+        """Every database connection is in use (the pool timed out)."""
+        return cls("the service is busy; nothing was changed, retry later", retry_after=5)
+
 
 def _is_https(scope: Scope) -> bool:
     if scope.get("scheme") == "https":

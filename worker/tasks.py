@@ -30,7 +30,7 @@ from app.db import make_engine, make_session_factory
 from app.models import Benchmark, Score, Submission
 from app.services import dispatch, scores
 from app.storage import Storage, StorageError, make_storage
-from evaluation.errors import InvalidInput
+from evaluation.errors import InvalidInput, ReadFailure
 from evaluation.geometry.geodesics import GeodesicSolver
 from evaluation.io.benchmark import MANIFEST, BenchmarkDir
 from evaluation.io.formats import read_bundle
@@ -39,10 +39,12 @@ from evaluation.version import EVALUATOR_VERSION
 
 log = logging.getLogger("featbench.worker")
 
-#: Retried (attempt + 1, never charged): infrastructure, lost time, lost memory (L5).
+#: Retried (attempt + 1, never charged): infrastructure, lost time, lost memory (L5), and
+#: a bundle that could not be read for a reason of ours (memory, disk: ``ReadFailure``).
 INFRASTRUCTURE = (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError,
-                  StorageError, kombu.exceptions.OperationalError, ConnectionError,
-                  SoftTimeLimitExceeded, MemoryError)
+                  sqlalchemy.exc.TimeoutError, StorageError,
+                  kombu.exceptions.OperationalError, ConnectionError,
+                  SoftTimeLimitExceeded, MemoryError, ReadFailure)
 
 
 #: A local disk of the worker (cache, staging) that is full or failing: ours, retried.
@@ -50,9 +52,11 @@ LOCAL_DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROF
 
 
 def is_infrastructure(exc: BaseException) -> bool:
-    """Retried (L5): the classes above, and a worker disk that is full or failing."""
+    """Retried (L5): the classes above, a worker disk that is full or failing, and any
+    other operating-system error (a failed system call is never the participant's doing:
+    only the validator's findings, ``InvalidInput``, make a submission invalid)."""
     return isinstance(exc, INFRASTRUCTURE) or (
-        isinstance(exc, OSError) and exc.errno in LOCAL_DISK_ERRNOS)
+        isinstance(exc, OSError) and (exc.errno in LOCAL_DISK_ERRNOS or exc.errno is not None))
 
 
 class Infrastructure(Exception):

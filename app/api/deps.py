@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Annotated
+import functools
+from collections.abc import Callable, Iterator
+from typing import Annotated, Any, TypeVar
 
+import anyio
+import anyio.to_thread
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
@@ -55,6 +58,22 @@ def organiser(user: CurrentUser) -> User:
 
 
 Organiser = Annotated[User, Depends(organiser)]
+
+
+T = TypeVar("T")
+
+
+async def in_upload_pool(request: Request, fn: Callable[..., T], *args: Any) -> T:
+    """Run an upload's blocking work (staging, validation, storage, its transactions) in
+    a thread of the upload pool: at most UPLOAD_CONCURRENCY at once, the others wait on
+    the event loop without holding a thread, so the default thread pool (every other sync
+    route) stays free and the loop never blocks (issue 17)."""
+    state = request.app.state
+    limiter = getattr(state, "upload_limiter", None)
+    if limiter is None:
+        limiter = state.upload_limiter = anyio.CapacityLimiter(
+            state.settings.upload_concurrency)
+    return await anyio.to_thread.run_sync(functools.partial(fn, *args), limiter=limiter)
 
 
 def client_ip(request: Request) -> str:

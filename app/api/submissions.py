@@ -4,9 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, UploadFile
+from fastapi import APIRouter, File, Form, Request, UploadFile
 
-from app.api.deps import CurrentUser, Organiser, SessionDep, SettingsDep, StorageDep
+from app.api.deps import (
+    CurrentUser,
+    Organiser,
+    SessionDep,
+    SettingsDep,
+    StorageDep,
+    in_upload_pool,
+)
 from app.api.docs import errors
 from app.schemas import (
     Quota,
@@ -22,19 +29,27 @@ router = APIRouter(tags=["submissions"])
 @router.post("/submissions", status_code=202, response_model=SubmissionAccepted,
              summary="Upload a submission (validated, then queued)",
              responses=errors(401, 404, 413, 422, 429))
-def create_submission(user: CurrentUser, session: SessionDep, settings: SettingsDep,
-                      storage: StorageDep, file: Annotated[UploadFile, File()],
-                      benchmark: Annotated[str, Form()],
-                      method: Annotated[str | None, Form()] = None,
-                      publish: Annotated[bool, Form()] = False) -> SubmissionAccepted:
-    staged = uploads.stage(file.file, settings.staging_dir, settings.max_upload_bytes_dense,
-                           settings.upload_chunk_bytes)
-    try:
-        sub, score = submissions.create(session, storage, settings, user, benchmark, staged,
-                                        method, publish)
-        session.commit()
-    finally:
-        staged.discard()
+async def create_submission(request: Request, user: CurrentUser, session: SessionDep,
+                            settings: SettingsDep, storage: StorageDep,
+                            file: Annotated[UploadFile, File()],
+                            benchmark: Annotated[str, Form()],
+                            method: Annotated[str | None, Form()] = None,
+                            publish: Annotated[bool, Form()] = False) -> SubmissionAccepted:
+    """Staged, validated and stored in the upload pool (never on the event loop, no
+    database connection held while the file is read)."""
+
+    def accept() -> tuple[submissions.Submission, submissions.Score]:
+        staged = uploads.stage(file.file, settings.staging_dir,
+                               settings.max_upload_bytes_dense, settings.upload_chunk_bytes)
+        try:
+            sub, score = submissions.create(session, storage, settings, user, benchmark,
+                                            staged, method, publish)
+            submissions.commit_or_discard(session, storage, sub)
+        finally:
+            staged.discard()
+        return sub, score
+
+    sub, score = await in_upload_pool(request, accept)
     return SubmissionAccepted(id=sub.id, status=score.state)
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep
+from app.api.deps import CurrentUser, SessionDep, SettingsDep, StorageDep, in_upload_pool
 from app.api.docs import errors
 from app.schemas import SubmissionAccepted
-from app.services import upload_sessions
+from app.services import submissions, upload_sessions
 from app.services.errors import InvalidSubmission, TooLarge
 
 router = APIRouter(tags=["uploads"])
@@ -51,16 +51,12 @@ def start_upload(body: UploadCreate, user: CurrentUser, session: SessionDep,
             responses=errors(400, 401, 404, 409, 413, 422))
 async def put_chunk(upload_id: str, request: Request, user: CurrentUser, session: SessionDep,
                     settings: SettingsDep) -> UploadStatus:
-    """One chunk, ``Content-Range: bytes START-END/SIZE``; START may not pass the offset."""
-    row = upload_sessions.get(session, user, upload_id)
-    start, end = upload_sessions.parse_range(request.headers.get("content-range"), row.size)
-    writer = upload_sessions.ChunkWriter(settings, row, start, end)
-    try:
-        async for data in request.stream():
-            writer.feed(data)
-    finally:
-        offset = writer.finish()  # raises if the chunk is incomplete
-    session.commit()
+    """One chunk, ``Content-Range: bytes START-END/SIZE``; START may not pass the offset.
+
+    The database and the file are used from the thread pool only, never on the event loop
+    (issue 17: a PUT waiting on a SQLite lock froze the server)."""
+    row, offset = await upload_sessions.receive_chunk(session, settings, user, upload_id,
+                                                      request)
     return UploadStatus(id=row.id, size=row.size, offset=offset)
 
 
@@ -75,13 +71,20 @@ def upload_offset(upload_id: str, user: CurrentUser, session: SessionDep) -> Res
 @router.post("/uploads/{upload_id}/complete", status_code=202, response_model=SubmissionAccepted,
              summary="Finish an upload (verify, validate, queue)",
              responses=errors(401, 404, 409, 413, 422, 429))
-def complete_upload(upload_id: str, user: CurrentUser, session: SessionDep,
-                    settings: SettingsDep, storage: StorageDep) -> SubmissionAccepted:
+async def complete_upload(upload_id: str, request: Request, user: CurrentUser,
+                          session: SessionDep, settings: SettingsDep,
+                          storage: StorageDep) -> SubmissionAccepted:
     """Verify the sha256, then answer exactly like ``POST /submissions``."""
+    return await in_upload_pool(request, _complete, upload_id, user, session, settings,
+                                storage)
+
+
+def _complete(upload_id: str, user: CurrentUser, session: SessionDep, settings: SettingsDep,
+              storage: StorageDep) -> SubmissionAccepted:
     row = upload_sessions.get(session, user, upload_id)
     try:
         sub, score = upload_sessions.complete(session, storage, settings, user, row)
-        session.commit()
+        submissions.commit_or_discard(session, storage, sub)
     except (InvalidSubmission, TooLarge) as exc:
         session.rollback()
         if "sha256" not in exc.details:  # the content itself is refused: nothing is kept

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import uuid
 from datetime import UTC, datetime, time, timedelta
 
@@ -22,6 +23,7 @@ from evaluation.version import EVALUATOR_VERSION
 #: so they are 404 rather than a database error (issue 10).
 MAX_ID = 2**31 - 1
 METHOD_NAME_MAX = 100  # Method.name / UploadSession.method columns
+log = logging.getLogger("featbench.submissions")
 
 
 def check_method_name(name: str) -> str:
@@ -73,10 +75,13 @@ def check_active(session: Session, settings: Settings, user: User) -> None:
                             f"(limit {q['max_active']})", **q)
 
 
-def _charge(session: Session, settings: Settings, user: User, track: str) -> None:
+def _charge(session: Session, settings: Settings, user: User, track: str,
+            lock: bool = True) -> None:
+    """Refuse past the daily quota or MAX_ACTIVE (``lock``: under the user's row lock)."""
     if user.role == Role.organiser:
         return
-    _lock_user(session, user)
+    if lock:
+        _lock_user(session, user)
     q = quota(session, settings, user, track)
     if q["used"] >= settings.submissions_per_day:  # type: ignore[operator]
         raise QuotaExceeded(f"daily limit of {q['limit']} {track} submissions reached; "
@@ -107,34 +112,79 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
     return m
 
 
+def release(session: Session) -> None:
+    """End the session's transaction (committing what it holds), so that its connection
+    goes back to the pool before slow work: nothing holds a connection while a file is
+    validated, hashed or stored (issue 17: 40 slow uploads exhausted the pool)."""
+    if session.in_transaction():
+        session.commit()
+
+
 def create(session: Session, storage: Storage, settings: Settings, user: User,
            benchmark_name: str, staged: uploads.Staged, method_name: str | None = None,
            publish: bool = False) -> tuple[Submission, Score]:
     """Validate, store and queue one staged upload (the caller commits; sends after commit).
 
-    Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge` or
-    :class:`QuotaExceeded`.
+    In three steps, none of the slow ones inside a transaction: read the benchmark (then
+    the caller's transaction is committed and the connection released); check the
+    per-track size limit, validate and store the file (no connection held); then one short
+    transaction locks the user, charges the quota and inserts the rows, which the caller
+    commits.  The stored object is deleted again if that step fails.
+
+    Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge`,
+    :class:`QuotaExceeded` or :class:`~app.services.uploads.StorageUnavailable`.
     """
     bench = benchmarks.active(session, benchmark_name)
-    bundle = uploads.validate(staged, benchmarks.manifest_of(bench))
+    manifest = benchmarks.manifest_of(bench)
+    track = uploads.peek_track(staged, manifest)
+    if track is not None:  # refuse early, before the file is read or stored (no lock)
+        _charge(session, settings, user, track, lock=False)
+    release(session)
+    if track is not None and staged.size > settings.upload_limit(track):  # before parsing
+        raise TooLarge(f"{track} uploads are limited to {settings.upload_limit(track)} bytes",
+                       limit=settings.upload_limit(track))
+    bundle = uploads.validate(staged, manifest)
     if staged.size > settings.upload_limit(bundle.track):
         raise TooLarge(f"{bundle.track} uploads are limited to "
                        f"{settings.upload_limit(bundle.track)} bytes")
     name = check_method_name(method_name or bundle.method or "unnamed")
-    _charge(session, settings, user, bundle.track)
-    method = _method(session, user, name, bundle.track, publish)
     key = f"submissions/{staged.sha256[:2]}/{uuid.uuid4().hex}.zip"
-    sub = Submission(user_id=user.id, method_id=method.id, benchmark_id=bench.id,
-                     track=bundle.track, size=staged.size, sha256=staged.sha256,
-                     storage_key=key)
-    session.add(sub)
-    session.flush()
-    score = new_score(session, settings, sub, bench)
-    try:  # before commit: a row never lacks its file
+    try:  # before the rows: a row never lacks its file
         storage.put_file("uploads", key, staged.path)
-    except StorageError as exc:  # full or unreachable: the caller rolls back, no quota
+    except StorageError as exc:  # full or unreachable: nothing kept, no quota
         raise uploads.StorageUnavailable() from exc
+    try:
+        _charge(session, settings, user, bundle.track)
+        method = _method(session, user, name, bundle.track, publish)
+        sub = Submission(user_id=user.id, method_id=method.id, benchmark_id=bench.id,
+                         track=bundle.track, size=staged.size, sha256=staged.sha256,
+                         storage_key=key)
+        session.add(sub)
+        session.flush()
+        score = new_score(session, settings, sub, bench)
+    except BaseException:
+        discard_object(storage, key)
+        raise
     return sub, score
+
+
+def discard_object(storage: Storage, key: str | None) -> None:
+    """Delete a stored upload whose rows were not committed (best effort)."""
+    if not key:
+        return
+    try:
+        storage.delete("uploads", key)
+    except Exception:  # noqa: BLE001 - an orphan object is harmless; the answer matters
+        log.warning("could not delete the uncommitted upload %s", key, exc_info=True)
+
+
+def commit_or_discard(session: Session, storage: Storage, sub: Submission) -> None:
+    """Commit an accepted upload; if the commit fails, delete its stored object."""
+    try:
+        session.commit()
+    except BaseException:
+        discard_object(storage, sub.storage_key)
+        raise
 
 
 def new_score(session: Session, settings: Settings, sub: Submission, bench: Benchmark,

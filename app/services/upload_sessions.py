@@ -14,9 +14,11 @@ import shutil
 import uuid
 from datetime import timedelta
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
 from app.models import Score, Submission, UploadSession, User, utcnow
@@ -118,10 +120,39 @@ class ChunkWriter:
         return self.row.offset
 
 
+async def receive_chunk(session: Session, settings: Settings, user: User, session_id: str,
+                        request: Any) -> tuple[UploadSession, int]:
+    """Stream one PUT's body into the session's file at its Content-Range and commit the
+    offset.  Every database call and file write runs in the thread pool: a lock wait or a
+    slow disk never blocks the event loop."""
+    def open_writer() -> tuple[UploadSession, ChunkWriter]:
+        row = get(session, user, session_id)
+        start, end = parse_range(request.headers.get("content-range"), row.size)
+        writer = ChunkWriter(settings, row, start, end)
+        submissions.release(session)  # no connection held while the body arrives
+        return row, writer
+
+    row, writer = await run_in_threadpool(open_writer)
+    try:
+        async for data in request.stream():
+            if data:
+                await run_in_threadpool(writer.feed, data)
+    finally:
+        offset = await run_in_threadpool(writer.finish)  # raises if the chunk is incomplete
+
+    def commit() -> None:
+        session.add(row)
+        session.commit()
+
+    await run_in_threadpool(commit)
+    return row, offset
+
+
 def complete(session: Session, storage: Storage, settings: Settings, user: User,
              row: UploadSession) -> tuple[Submission, Score]:
     if row.offset != row.size:
         raise Conflict(f"{row.offset} of {row.size} bytes received", offset=row.offset)
+    submissions.release(session)  # no connection held while the file is hashed
     path = _path(settings, row.id)
     h = hashlib.sha256()
     with open(path, "rb") as f:

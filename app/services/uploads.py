@@ -5,11 +5,14 @@ from __future__ import annotations
 import hashlib
 import shutil
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
 from app.services.errors import InvalidSubmission, ServiceError, TooLarge
+from evaluation.errors import ReadFailure
+from evaluation.io import formats
 from evaluation.io.benchmark import Manifest
 from evaluation.io.formats import Bundle, check
 
@@ -66,9 +69,44 @@ def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**2
     return Staged(tmp, size, h.hexdigest())
 
 
+class CheckUnavailable(ServiceError):
+    """The upload could not be checked on our side (out of memory, a disk error): 503,
+    nothing kept, no quota; the same file may be sent again (issue 17)."""
+
+    status, code = 503, "unavailable"
+
+    def __init__(self, message: str = "the upload could not be checked on our side; nothing "
+                 "was stored and no quota was charged, retry later", **details: object):
+        super().__init__(message, retry_after=RETRY_AFTER_S, **details)
+
+
+def peek_track(staged: Staged, manifest: Manifest) -> str | None:
+    """The track the upload's manifest declares (nothing else is read)."""
+    try:
+        return formats.peek_track(staged.path, manifest)
+    except ReadFailure as exc:
+        raise CheckUnavailable() from exc
+
+
+#: Validations at once per process (each streams in bounded memory; more would only share
+#: the same cores).
+_VALIDATIONS = threading.BoundedSemaphore(2)
+
+
 def validate(staged: Staged, manifest: Manifest) -> Bundle:
-    """The ``featbench validate`` check on the public manifest; raises the located report."""
-    bundle = check(staged.path, manifest)
+    """The ``featbench validate`` check on the public manifest; raises the located report.
+
+    Validation only (:func:`evaluation.io.formats.check`): memory is bounded by the chunk
+    size whatever the upload holds.  A failure on our side (memory, disk) is a 503, never
+    "invalid".
+    """
+    try:
+        with _VALIDATIONS:
+            bundle = check(staged.path, manifest)
+    except ReadFailure as exc:
+        raise CheckUnavailable() from exc
+    except MemoryError as exc:
+        raise CheckUnavailable() from exc
     errors = bundle.errors
     if errors:
         raise InvalidSubmission(

@@ -16,8 +16,9 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Resp
 from pydantic import BaseModel, Field
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import SessionDep, SettingsDep, StorageDep
+from app.api.deps import SessionDep, SettingsDep, StorageDep, in_upload_pool
 from app.db import get_row
 from app.models import Method, Score, State, Submission, UploadSession, User, utcnow
 from app.services import benchmarks, methods, submissions, upload_sessions, uploads
@@ -126,13 +127,23 @@ def _wants_json(request: Request) -> bool:
 
 
 @router.post("/submit", dependencies=CSRF)
-def submit(request: Request, session: SessionDep, settings: SettingsDep, storage: StorageDep,
-           user: WebUser, file: Annotated[UploadFile, File()],
-           benchmark: Annotated[str, Form()], track: Annotated[str, Form()],
-           method: Annotated[str, Form()] = NEW, new_name: Annotated[str, Form()] = "",
-           description: Annotated[str, Form(max_length=20_000)] = "",
-           paper_url: Annotated[str, Form()] = "",
-           publish: Annotated[bool, Form()] = False) -> Response:
+async def submit(request: Request, session: SessionDep, settings: SettingsDep,
+                 storage: StorageDep, user: WebUser, file: Annotated[UploadFile, File()],
+                 benchmark: Annotated[str, Form()], track: Annotated[str, Form()],
+                 method: Annotated[str, Form()] = NEW, new_name: Annotated[str, Form()] = "",
+                 description: Annotated[str, Form(max_length=20_000)] = "",
+                 paper_url: Annotated[str, Form()] = "",
+                 publish: Annotated[bool, Form()] = False) -> Response:
+    """Staged, validated and stored in the upload pool, like ``POST /api/v1/submissions``."""
+    return await in_upload_pool(request, _submit, request, session, settings, storage, user,
+                                file, benchmark, track, method, new_name, description,
+                                paper_url, publish)
+
+
+def _submit(request: Request, session: Session, settings: Any, storage: Storage, user: User,
+            file: UploadFile, benchmark: str, track: str, method: str, new_name: str,
+            description: str, paper_url: str, publish: bool) -> Response:
+    submissions.release(session)  # the sign-in lookup's transaction: not held while staging
     try:
         staged = uploads.stage(file.file, settings.staging_dir,
                                settings.max_upload_bytes_dense, settings.upload_chunk_bytes)
@@ -145,7 +156,10 @@ def submit(request: Request, session: SessionDep, settings: SettingsDep, storage
         session.rollback()
         body = {"error": {"code": exc.code, "message": exc.message, "details": exc.details}}
         if _wants_json(request):
-            return JSONResponse(body, status_code=exc.status)
+            resp = JSONResponse(body, status_code=exc.status)
+            if "retry_after" in exc.details:
+                resp.headers["Retry-After"] = str(exc.details["retry_after"])
+            return resp
         form = {"benchmark": benchmark, "track": track, "method": method,
                 "new_name": new_name, "description": description, "paper_url": paper_url,
                 "publish": publish}
@@ -284,26 +298,25 @@ async def put_chunk(upload_id: str, request: Request, session: SessionDep,
                     settings: SettingsDep, user: WebUser) -> JSONResponse:
     """One chunk with ``Content-Range: bytes START-END/SIZE``, streamed to the staging file."""
     try:
-        row = upload_sessions.get(session, user, upload_id)
-        start, end = upload_sessions.parse_range(request.headers.get("content-range"),
-                                                 row.size)
-        writer = upload_sessions.ChunkWriter(settings, row, start, end)
-        try:
-            async for data in request.stream():
-                writer.feed(data)
-        finally:
-            offset = writer.finish()
-        session.commit()
+        row, offset = await upload_sessions.receive_chunk(session, settings, user, upload_id,
+                                                          request)
     except ServiceError as exc:
-        session.rollback()
+        await run_in_threadpool(session.rollback)
         return _json_error(exc)
     return JSONResponse({"id": row.id, "size": row.size, "offset": offset})
 
 
 @router.post("/submit/uploads/{upload_id}/complete", dependencies=CSRF_HEADER)
-def complete_upload(upload_id: str, body: UploadFinish, session: SessionDep,
-                    settings: SettingsDep, storage: StorageDep, user: WebUser) -> JSONResponse:
+async def complete_upload(upload_id: str, body: UploadFinish, request: Request,
+                          session: SessionDep, settings: SettingsDep, storage: StorageDep,
+                          user: WebUser) -> JSONResponse:
     """Verify the sha256, validate and queue: the same answer as ``POST /submit``."""
+    return await in_upload_pool(request, _complete_upload, upload_id, body, session,
+                                settings, storage, user)
+
+
+def _complete_upload(upload_id: str, body: UploadFinish, session: Session, settings: Any,
+                     storage: Storage, user: User) -> JSONResponse:
     try:
         row = upload_sessions.get(session, user, upload_id)
         sub, _score = upload_sessions.complete(session, storage, settings, user, row)
