@@ -42,6 +42,12 @@ class Settings(BaseSettings):
     s3_secret_access_key: SecretStr = SecretStr("")
     s3_session_token: SecretStr = SecretStr("")
 
+    # Database connections of a process (SQLAlchemy's pool): size, overflow, and the
+    # seconds a request waits for a free connection before its 503.
+    db_pool_size: int = Field(5, ge=1)
+    db_max_overflow: int = Field(10, ge=0)
+    db_pool_timeout: float = Field(30.0, gt=0)
+
     # Lifecycle (platform.md L3-L7).
     heartbeat_s: float = Field(30.0, gt=0)
     max_attempts: int = Field(3, ge=1)

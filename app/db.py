@@ -14,6 +14,9 @@ from app.config import Settings
 def make_engine(settings: Settings | str, **kwargs: Any) -> Engine:
     """An engine for ``settings.database_url`` (SQLite gets WAL and a busy timeout)."""
     url = settings if isinstance(settings, str) else settings.database_url
+    if isinstance(settings, Settings) and ":memory:" not in url:
+        kwargs = {"pool_size": settings.db_pool_size, "max_overflow": settings.db_max_overflow,
+                  "pool_timeout": settings.db_pool_timeout, **kwargs}
     if url.startswith("sqlite"):
         if isinstance(settings, Settings):
             settings.ensure_home()
