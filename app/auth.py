@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import secrets
 
@@ -13,6 +14,13 @@ _hasher = PasswordHasher()  # argon2id with the library's current parameters
 
 def hash_password(password: str) -> str:
     return _hasher.hash(password)
+
+
+@functools.lru_cache(maxsize=1)
+def dummy_hash() -> str:
+    """A hash of a random password with the current parameters: verifying against it costs
+    what verifying a real account costs (no timing difference for unknown emails)."""
+    return _hasher.hash(secrets.token_urlsafe(16))
 
 
 def verify_password(stored: str, password: str) -> tuple[bool, str | None]:

@@ -66,6 +66,9 @@ class Settings(BaseSettings):
     #: Uploads handled at once per web process (staging, validation, storage); more wait
     #: without holding a thread.
     upload_concurrency: int = Field(2, ge=1)
+    #: Resumable upload sessions a participant may have open at once (each reserves up to
+    #: MAX_UPLOAD_BYTES_DENSE of staging disk).
+    max_upload_sessions: int = Field(2, ge=0)
     submissions_per_day: int = Field(5, ge=0)
     max_active: int = Field(2, ge=0)
 
@@ -76,8 +79,22 @@ class Settings(BaseSettings):
     # Rate limits per minute (A6); 0 disables one.
     rate_login_per_ip: int = Field(10, ge=0)
     rate_login_per_account: int = Field(10, ge=0)
+    #: per user, all their tokens together (a request with an unknown token counts as
+    #: anonymous)
     rate_api_per_token: int = Field(120, ge=0)
     rate_api_anonymous: int = Field(30, ge=0)
+    #: portal pages per client address (report renders and plots included)
+    rate_pages_per_ip: int = Field(300, ge=0)
+    #: new accounts per client address (API and portal: each is an argon2 hash)
+    rate_signup_per_ip: int = Field(5, ge=0)
+    #: Client addresses whose ``X-Forwarded-For`` / ``X-Forwarded-Proto`` are trusted (a
+    #: reverse proxy, comma-separated, ``*`` for any); empty (default): none, the socket's
+    #: address is the client's.
+    forwarded_allow_ips: str = ""
+    #: Connections the server holds at once (more get a 503), and the seconds a client has
+    #: to send a request's headers before its connection is closed.
+    max_connections: int = Field(1000, ge=1)
+    header_timeout_s: float = Field(10.0, gt=0)
 
     # Browser sessions of the portal (A2).
     session_ttl_s: int = Field(14 * 24 * 3600, gt=0)

@@ -29,8 +29,8 @@ class UserCreate(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{"email": "ada@example.org", "password": "correct horse battery",
                                                      "name": "Ada"}]})
     email: str = Field(examples=["ada@example.org"])
-    password: str = Field(min_length=8, examples=["correct horse battery"])
-    name: str = Field(default="", examples=["Ada"])
+    password: str = Field(min_length=8, max_length=256, examples=["correct horse battery"])
+    name: str = Field(default="", max_length=200, examples=["Ada"])
 
 
 class UserPublic(BaseModel):

@@ -286,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "FEATBENCH_HOME": str(home), "FEATBENCH_SEED_BASELINES": "0",
            "FEATBENCH_EMBEDDED_WORKER": "0", "FEATBENCH_BUILD_DEFAULT_BENCHMARK": "0",
            "FEATBENCH_RATE_API_ANONYMOUS": "0", "FEATBENCH_RATE_API_PER_TOKEN": "0",
+           "FEATBENCH_RATE_PAGES_PER_IP": "0", "FEATBENCH_RATE_SIGNUP_PER_IP": "0",
            "PYTHONPATH": str(args.source)}
     env.pop("FEATBENCH_DATABASE_URL", None)
     results: dict[str, object] = {

@@ -46,7 +46,8 @@ def main() -> int:
     work = Path(tempfile.mkdtemp(prefix="bench-portal-"))
     bench = build_tiny_benchmark(work)
     env = {**os.environ, "FEATBENCH_HOME": str(work / "home"), "FEATBENCH_SEED_BASELINES": "0",
-           "FEATBENCH_BUILD_DEFAULT_BENCHMARK": "0", "FEATBENCH_RATE_LOGIN_PER_IP": "0"}
+           "FEATBENCH_BUILD_DEFAULT_BENCHMARK": "0", "FEATBENCH_RATE_LOGIN_PER_IP": "0",
+           "FEATBENCH_RATE_PAGES_PER_IP": "0", "FEATBENCH_RATE_SIGNUP_PER_IP": "0"}
     subprocess.run([sys.executable, "-m", "app.cli", "benchmark", "add", str(bench)], env=env,
                    check=True, capture_output=True)
     big = work / "big.bin"

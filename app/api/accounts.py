@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
-from app.api.deps import CurrentUser, SessionDep, SettingsDep, login_rate
+from app.api.deps import CurrentUser, SessionDep, SettingsDep, login_rate, signup_rate
 from app.api.docs import errors
 from app.schemas import TokenCreate, TokenPublic, UserCreate, UserPublic
 from app.services import users
@@ -14,7 +14,9 @@ router = APIRouter(tags=["accounts"])
 
 @router.post("/users", status_code=201, response_model=UserPublic,
              summary="Create an account", responses=errors(409, 422))
-def create_user(body: UserCreate, session: SessionDep) -> UserPublic:
+def create_user(body: UserCreate, request: Request, session: SessionDep,
+                settings: SettingsDep) -> UserPublic:
+    signup_rate(request, settings)
     user = users.create_user(session, body.email, body.password, body.name)
     session.commit()
     return UserPublic.model_validate(user)

@@ -11,7 +11,6 @@ import anyio.to_thread
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
-from app.auth import token_digest
 from app.config import Settings
 from app.models import Role, User
 from app.services import dispatch, users
@@ -80,17 +79,44 @@ def client_ip(request: Request) -> str:
     return request.client.host if request.client else "unknown"
 
 
+def _token_owner(request: Request, token: str) -> int | None:
+    """The id of the user a live token belongs to, or None (one indexed lookup)."""
+    with request.app.state.session_factory() as session:
+        return users.token_owner(session, token)
+
+
 def api_rate(request: Request, settings: SettingsDep) -> None:
-    """120/min per token, 30/min per anonymous IP (A6); a dependency of every router."""
+    """120/min per user (all their tokens together), 30/min per anonymous IP (A6); a
+    dependency of every router.  A token that names no live token counts as anonymous, so
+    random ``Authorization`` headers do not each get a budget (issue 17)."""
+    if not (settings.rate_api_per_token or settings.rate_api_anonymous):
+        return
     scheme, _, token = request.headers.get("authorization", "").partition(" ")
     limiter = request.app.state.limiter
-    if scheme.lower() == "bearer" and token:
-        limiter.check(f"token:{token_digest(token.strip())}", settings.rate_api_per_token)
-    else:
-        limiter.check(f"anon:{client_ip(request)}", settings.rate_api_anonymous)
+    if scheme.lower() == "bearer" and token.strip():
+        owner = _token_owner(request, token.strip())
+        if owner is not None:
+            limiter.check(f"user:{owner}", settings.rate_api_per_token)
+            return
+    limiter.check(f"anon:{client_ip(request)}", settings.rate_api_anonymous)
 
 
 def login_rate(request: Request, settings: SettingsDep, email: str) -> None:
+    """Per client address, and per account *from that address*: wrong passwords sent from
+    elsewhere never lock the real user out (issue 17)."""
     limiter = request.app.state.limiter
-    limiter.check(f"login-ip:{client_ip(request)}", settings.rate_login_per_ip)
-    limiter.check(f"login-account:{email.strip().lower()}", settings.rate_login_per_account)
+    ip = client_ip(request)
+    limiter.check(f"login-ip:{ip}", settings.rate_login_per_ip)
+    limiter.check(f"login-account:{email.strip().lower()}:{ip}",
+                  settings.rate_login_per_account)
+
+
+def signup_rate(request: Request, settings: SettingsDep) -> None:
+    """New accounts per client address (each costs an argon2 hash)."""
+    request.app.state.limiter.check(f"signup:{client_ip(request)}",
+                                    settings.rate_signup_per_ip)
+
+
+def page_rate(request: Request, settings: SettingsDep) -> None:
+    """Portal pages per client address (a dependency of every page router)."""
+    request.app.state.limiter.check(f"page:{client_ip(request)}", settings.rate_pages_per_ip)

@@ -225,7 +225,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         # under load stay short instead of walking the whole heap (the API's p99 tail).
         gc.collect()
         gc.freeze()
-        uvicorn.run(app, host=args.host, port=args.port)
+        from app.http_server import uvicorn_options
+
+        uvicorn.run(app, host=args.host, port=args.port, **uvicorn_options(settings))
     finally:
         if proc is not None:
             local.stop(proc)

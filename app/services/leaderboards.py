@@ -302,11 +302,24 @@ def _classes(data: dict[str, Any]) -> list[str]:
 
 
 def _tex(text: object) -> str:
+    """Text for LaTeX: every special character escaped (``^`` and ``~`` too, issue 17)."""
     out = str(text).replace("\\", "\0")
     for a, b in (("&", r"\&"), ("%", r"\%"), ("#", r"\#"), ("_", r"\_"), ("$", r"\$"),
-                 ("{", r"\{"), ("}", r"\}")):
+                 ("{", r"\{"), ("}", r"\}"), ("^", "\1"), ("~", "\2")):
         out = out.replace(a, b)
-    return out.replace("\0", r"\textbackslash{}")
+    return (out.replace("\0", r"\textbackslash{}").replace("\1", r"\textasciicircum{}")
+            .replace("\2", r"\textasciitilde{}"))
+
+
+#: A cell starting with one of these is a formula to spreadsheets (CSV injection).
+_FORMULA = ("=", "+", "-", "@", "\t", "\r")
+
+
+def _cell(text: object) -> object:
+    """A text cell for CSV: a leading formula character is neutralised with ``'``."""
+    if isinstance(text, str) and text.startswith(_FORMULA):
+        return "'" + text
+    return text
 
 
 def _num(v: float | None) -> str:
@@ -339,7 +352,7 @@ def to_csv(data: dict[str, Any]) -> str:
     w.writerow(["rank", "method", "is_baseline", "headline", "kappa", "n_points", *classes,
                 "evaluator_version", "date"])
     for r in data["rows"]:
-        w.writerow([r["rank"], r["method"], r["is_baseline"], r["headline"], r["kappa"],
+        w.writerow([r["rank"], _cell(r["method"]), r["is_baseline"], r["headline"], r["kappa"],
                     r["n_points"], *(r["per_class"].get(c) for c in classes),
                     r["evaluator_version"], r["date"]])
     return buf.getvalue()

@@ -12,6 +12,8 @@ from app.models import Method, Role, User
 from app.services.errors import Forbidden, NotFound, ServiceError
 
 EDITABLE = ("description", "paper_url", "code_url", "is_public")
+#: Column lengths, enforced here too (SQLite does not; issue 17).
+LIMITS = {"description": 20_000, "paper_url": 500, "code_url": 500}
 
 
 def visible(session: Session, user: User | None, method_id: int) -> Method:
@@ -38,6 +40,10 @@ def update(session: Session, user: User, method_id: int, changes: dict[str, Any]
         if key.endswith("_url") and value and not str(value).startswith(("https://",
                                                                           "http://")):
             raise ServiceError(f"{key} must be an http(s) URL", field=key)
+        limit = LIMITS.get(key)
+        if limit is not None and value is not None and (
+                len(str(value)) > limit or "\0" in str(value)):
+            raise ServiceError(f"{key} has at most {limit} characters (no NUL)", field=key)
         if key == "is_public" and value and m.hidden_at is not None:
             raise Forbidden("this method was hidden by an organiser; ask them to show it again",
                             field=key)

@@ -91,8 +91,24 @@ def _charge(session: Session, settings: Settings, user: User, track: str,
                             f"(limit {q['max_active']})", **q)
 
 
+def is_reserved(name: str) -> bool:
+    """A baseline's name (``fps-400``, ``harris3d-ring1``, ``random-N`` ...): reserved for
+    the organisers' baseline runs, whatever the case (issue 17: a participant's
+    ``fps-400`` made the baseline fail)."""
+    from evaluation.methods import registry
+
+    try:
+        registry.get(name.strip().lower())
+    except KeyError:
+        return False
+    return True
+
+
 def _method(session: Session, user: User, name: str, track: str, publish: bool) -> Method:
     m = session.scalar(select(Method).where(Method.name == name, Method.track == track))
+    if m is None and user.role != Role.organiser and is_reserved(name):
+        raise Conflict(f"{name!r} is the name of a baseline; choose another method name",
+                       field="method")
     if m is None:
         m = Method(owner_id=user.id, name=name, track=track, is_public=publish)
         try:

@@ -16,14 +16,21 @@ from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
-from app.models import Score, Submission, UploadSession, User, utcnow
+from app.models import Role, Score, Submission, UploadSession, User, utcnow
 from app.services import benchmarks, submissions, uploads
-from app.services.errors import Conflict, InvalidSubmission, NotFound, ServiceError, TooLarge
+from app.services.errors import (
+    Conflict,
+    InvalidSubmission,
+    NotFound,
+    QuotaExceeded,
+    ServiceError,
+    TooLarge,
+)
 from app.storage import Storage
 
 SESSION_IDLE_S = 24 * 3600
@@ -48,7 +55,14 @@ def start(session: Session, settings: Settings, user: User, benchmark: str, size
                        limit=settings.max_upload_bytes_dense)
     if method is not None:
         method = submissions.check_method_name(method)
-    submissions.check_active(session, settings, user)
+    submissions.check_active(session, settings, user)  # locks the user: the count below holds
+    n_open = session.scalar(select(func.count()).select_from(UploadSession)
+                            .where(UploadSession.user_id == user.id)) or 0
+    if user.role != Role.organiser and n_open >= settings.max_upload_sessions:
+        raise QuotaExceeded(f"{n_open} upload sessions are open (limit "
+                            f"{settings.max_upload_sessions}); complete one, or it expires "
+                            f"after {SESSION_IDLE_S // 3600} h idle", open=n_open,
+                            limit=settings.max_upload_sessions)
     row = UploadSession(id=uuid.uuid4().hex, user_id=user.id, benchmark=benchmark,
                         method=method, publish=publish, size=size, sha256=sha256)
     session.add(row)

@@ -2,43 +2,76 @@
 
 from __future__ import annotations
 
+import re
 from datetime import datetime, timedelta
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.auth import hash_password, new_token, token_digest, verify_password
+from app.auth import dummy_hash, hash_password, new_token, token_digest, verify_password
 from app.models import ApiToken, Role, User, utcnow
 from app.services.errors import Conflict, NotFound, ServiceError, Unauthorized
 
 TOKEN_PREFIX = 10  # "fbt_" and 6 of the 43 random characters, shown to tell tokens apart
 LAST_USED_RESOLUTION = timedelta(minutes=1)
+#: Live API tokens per user: issuing one more revokes the oldest (issue 17).
+MAX_TOKENS = 20
+
+
+#: local@domain.tld: printable, no spaces, one "@", a dot in the domain (issue 17: "@" was
+#: accepted)
+_EMAIL = re.compile(r"^[^@\s]{1,64}@[^@\s.]+(\.[^@\s.]+)+$")
+EMAIL_MAX = 254
+PASSWORD_MIN, PASSWORD_MAX = 8, 256
+NAME_MAX = 200  # the user.name column, enforced here for SQLite too
 
 
 def normalise_email(email: str) -> str:
     email = email.strip().lower()
-    if "@" not in email or len(email) > 320:
+    if len(email) > EMAIL_MAX or not email.isprintable() or not _EMAIL.match(email):
         raise ServiceError("not a valid email address", field="email")
     return email
+
+
+def check_password(password: str) -> str:
+    if len(password) < PASSWORD_MIN:
+        raise ServiceError(f"the password needs at least {PASSWORD_MIN} characters",
+                           field="password")
+    if len(password) > PASSWORD_MAX:
+        raise ServiceError(f"the password has at most {PASSWORD_MAX} characters",
+                           field="password")
+    return password
 
 
 def create_user(session: Session, email: str, password: str, name: str,
                 role: Role = Role.participant) -> User:
     email = normalise_email(email)
-    if len(password) < 8:
-        raise ServiceError("the password needs at least 8 characters", field="password")
+    check_password(password)
+    name = name.strip()
+    if len(name) > NAME_MAX or not (name.isprintable() or not name):
+        raise ServiceError(f"a name has at most {NAME_MAX} printable characters",
+                           field="name")
+    password_hash = hash_password(password)  # before the lookup: both answers cost a hash
     if session.scalar(select(User).where(User.email == email)) is not None:
         raise Conflict("an account with this email exists", field="email")
-    user = User(email=email, password_hash=hash_password(password), name=name.strip(),
-                role=role)
+    user = User(email=email, password_hash=password_hash, name=name, role=role)
     session.add(user)
     session.flush()
     return user
 
 
 def authenticate(session: Session, email: str, password: str) -> User:
-    user = session.scalar(select(User).where(User.email == normalise_email(email)))
-    ok, rehashed = verify_password(user.password_hash, password) if user else (False, None)
+    """The user, or 401; an unknown email costs the same argon2 verification as a known one
+    (issue 17: 619 ms against 16 ms told which addresses have accounts)."""
+    if len(password) > PASSWORD_MAX:  # never a valid password: no hash of megabytes
+        raise Unauthorized("wrong email or password")
+    try:
+        address = normalise_email(email)
+    except ServiceError:
+        address = None
+    user = (session.scalar(select(User).where(User.email == address))
+            if address is not None else None)
+    ok, rehashed = verify_password(user.password_hash if user else dummy_hash(), password)
     if not ok or user is None:
         raise Unauthorized("wrong email or password")
     if rehashed:
@@ -48,11 +81,29 @@ def authenticate(session: Session, email: str, password: str) -> User:
 
 def issue_token(session: Session, user: User, scope: str = "read,submit",
                 expires_at: datetime | None = None) -> str:
+    """A new token; past MAX_TOKENS live tokens the oldest ones are revoked."""
+    live = list(session.scalars(
+        select(ApiToken).where(ApiToken.user_id == user.id, ApiToken.revoked_at.is_(None))
+        .order_by(ApiToken.id.desc())))
+    now = utcnow()
+    live = [t for t in live if t.expires_at is None or t.expires_at > now]
+    for old in live[MAX_TOKENS - 1:]:
+        old.revoked_at = now
     token, digest = new_token()
     session.add(ApiToken(user_id=user.id, token_sha256=digest, scope=scope,
                          expires_at=expires_at, prefix=token[:TOKEN_PREFIX]))
     session.flush()
     return token
+
+
+def token_owner(session: Session, token: str) -> int | None:
+    """The user id of a live (unrevoked, unexpired) token, else None."""
+    row = session.execute(select(ApiToken.user_id, ApiToken.expires_at)
+                          .where(ApiToken.token_sha256 == token_digest(token),
+                                 ApiToken.revoked_at.is_(None))).first()
+    if row is None or (row.expires_at is not None and row.expires_at <= utcnow()):
+        return None
+    return int(row.user_id)
 
 
 def user_for_token(session: Session, token: str) -> User:

@@ -21,8 +21,11 @@ STATIC = Path(__file__).parent / "static"
 
 
 def mount(app: FastAPI) -> None:
+    from fastapi import Depends
+
+    from app.api.deps import page_rate
     from app.web import account, organiser, public, submit
 
     for module in (public, account, submit, organiser):
-        app.include_router(module.router)
+        app.include_router(module.router, dependencies=[Depends(page_rate)])
     app.mount("/static", StaticFiles(directory=STATIC), name="static")

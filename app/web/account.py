@@ -12,7 +12,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Form, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
-from app.api.deps import SessionDep, SettingsDep, login_rate
+from app.api.deps import SessionDep, SettingsDep, login_rate, signup_rate
 from app.models import utcnow
 from app.services import users
 from app.services.errors import ServiceError
@@ -45,12 +45,13 @@ def signup_form(request: Request, user: OptionalWebUser, next: str = "") -> Resp
 
 
 @router.post("/signup", response_class=HTMLResponse, dependencies=CSRF)
-def signup(request: Request, session: SessionDep, user: OptionalWebUser,
-           email: Annotated[str, Form()], password: Annotated[str, Form()],
-           name: Annotated[str, Form()] = "", password2: Annotated[str, Form()] = "",
-           next: Annotated[str, Form()] = "") -> Response:
+def signup(request: Request, session: SessionDep, settings: SettingsDep,
+           user: OptionalWebUser, email: Annotated[str, Form()],
+           password: Annotated[str, Form()], name: Annotated[str, Form()] = "",
+           password2: Annotated[str, Form()] = "", next: Annotated[str, Form()] = "") -> Response:
     form = {"email": email, "name": name}
     try:
+        signup_rate(request, settings)
         if password != password2:
             raise ServiceError("the two passwords differ", field="password2")
         new = users.create_user(session, email, password, name)

@@ -536,7 +536,18 @@ def read_bundle(path: str | os.PathLike[str], manifest: Manifest, *,
     if src is not None:
         problems[:] = [replace(q, file=src.display(q.file)) if q.file else q for q in problems]
     del problems[MAX_PROBLEMS:]
+    problems[:] = [replace(q, message=_scrub(q.message)) if " at 0x" in q.message else q
+                   for q in problems]
     return bundle
+
+
+_ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
+
+
+def _scrub(message: str) -> str:
+    """Drop interpreter addresses from exception texts (``<ast.Call object at 0x7f...>``):
+    they say nothing to the participant and leak the server's memory layout."""
+    return _ADDRESS.sub("", message)
 
 
 def peek_track(path: str | os.PathLike[str], manifest: Manifest, *,

@@ -128,7 +128,8 @@ class Recorder:
 
 def service_settings(tmp_path: Path, database_url: str, **kw: object) -> Settings:
     kw = {"rate_api_anonymous": 0, "rate_api_per_token": 0, "rate_login_per_ip": 0,
-          "rate_login_per_account": 0, **kw}  # off unless a test turns them on
+          "rate_login_per_account": 0, "rate_pages_per_ip": 0, "rate_signup_per_ip": 0,
+          **kw}  # off unless a test turns them on
     return Settings(home=tmp_path / "home", database_url=database_url,
                     build_default_benchmark=False, embedded_worker=False, **kw)  # type: ignore[arg-type]
 
