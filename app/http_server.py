@@ -1,7 +1,7 @@
 """How ``featbench serve`` runs uvicorn: header timeout, connection cap, proxy headers.
 
 uvicorn closes idle keep-alive connections but waits forever for the headers of a request
-that was started and never finished (1,500 half-sent requests were held open, issue 17).
+that was started and never finished (1,500 half-sent requests were held open).
 :class:`HeaderTimeoutH11` closes a connection whose request headers are not complete
 ``HEADER_TIMEOUT_S`` after its first byte.  ``MAX_CONNECTIONS`` caps what the server holds
 at once (uvicorn answers 503 beyond), and ``X-Forwarded-*`` headers are trusted only from

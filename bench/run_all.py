@@ -42,6 +42,8 @@ SUITE: dict[str, tuple[str, list[str], list[str]]] = {
     "validate_dense": ("bench_validate_dense.py", [], ["--gb", "0.25"]),
     "api": ("bench_api.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "upload": ("bench_upload.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
+    "validator": ("bench_validator.py", ["--serve", "--json", "{json}"],
+                  ["--serve", "--slow", "12", "--json", "{json}"]),
     "scaling": ("bench_scaling.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
 }
 #: Output lines kept in the summary: medians, ratios, goals, speed-ups, memory, totals.

@@ -66,7 +66,7 @@ async def in_upload_pool(request: Request, fn: Callable[..., T], *args: Any) -> 
     """Run an upload's blocking work (staging, validation, storage, its transactions) in
     a thread of the upload pool: at most UPLOAD_CONCURRENCY at once, the others wait on
     the event loop without holding a thread, so the default thread pool (every other sync
-    route) stays free and the loop never blocks (issue 17)."""
+    route) stays free and the loop never blocks."""
     state = request.app.state
     limiter = getattr(state, "upload_limiter", None)
     if limiter is None:
@@ -88,7 +88,7 @@ def _token_owner(request: Request, token: str) -> int | None:
 def api_rate(request: Request, settings: SettingsDep) -> None:
     """120/min per user (all their tokens together), 30/min per anonymous IP (A6); a
     dependency of every router.  A token that names no live token counts as anonymous, so
-    random ``Authorization`` headers do not each get a budget (issue 17)."""
+    random ``Authorization`` headers do not each get a budget."""
     if not (settings.rate_api_per_token or settings.rate_api_anonymous):
         return
     scheme, _, token = request.headers.get("authorization", "").partition(" ")
@@ -103,7 +103,7 @@ def api_rate(request: Request, settings: SettingsDep) -> None:
 
 def login_rate(request: Request, settings: SettingsDep, email: str) -> None:
     """Per client address, and per account *from that address*: wrong passwords sent from
-    elsewhere never lock the real user out (issue 17)."""
+    elsewhere never lock the real user out."""
     limiter = request.app.state.limiter
     ip = client_ip(request)
     limiter.check(f"login-ip:{ip}", settings.rate_login_per_ip)

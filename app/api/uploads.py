@@ -54,7 +54,7 @@ async def put_chunk(upload_id: str, request: Request, user: CurrentUser, session
     """One chunk, ``Content-Range: bytes START-END/SIZE``; START may not pass the offset.
 
     The database and the file are used from the thread pool only, never on the event loop
-    (issue 17: a PUT waiting on a SQLite lock froze the server)."""
+    (a PUT waiting on a SQLite lock froze the server)."""
     row, offset = await upload_sessions.receive_chunk(session, settings, user, upload_id,
                                                       request)
     return UploadStatus(id=row.id, size=row.size, offset=offset)

@@ -302,7 +302,7 @@ def _classes(data: dict[str, Any]) -> list[str]:
 
 
 def _tex(text: object) -> str:
-    """Text for LaTeX: every special character escaped (``^`` and ``~`` too, issue 17)."""
+    """Text for LaTeX: every special character escaped (``^`` and ``~`` too)."""
     out = str(text).replace("\\", "\0")
     for a, b in (("&", r"\&"), ("%", r"\%"), ("#", r"\#"), ("_", r"\_"), ("$", r"\$"),
                  ("{", r"\{"), ("}", r"\}"), ("^", "\1"), ("~", "\2")):

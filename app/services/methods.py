@@ -12,7 +12,7 @@ from app.models import Method, Role, User
 from app.services.errors import Forbidden, NotFound, ServiceError
 
 EDITABLE = ("description", "paper_url", "code_url", "is_public")
-#: Column lengths, enforced here too (SQLite does not; issue 17).
+#: Column lengths, enforced here too (SQLite does not).
 LIMITS = {"description": 20_000, "paper_url": 500, "code_url": 500}
 
 

@@ -93,7 +93,7 @@ def _charge(session: Session, settings: Settings, user: User, track: str,
 
 def is_reserved(name: str) -> bool:
     """A baseline's name (``fps-400``, ``harris3d-ring1``, ``random-N`` ...): reserved for
-    the organisers' baseline runs, whatever the case (issue 17: a participant's
+    the organisers' baseline runs, whatever the case (a participant's
     ``fps-400`` made the baseline fail)."""
     from evaluation.methods import registry
 
@@ -104,11 +104,18 @@ def is_reserved(name: str) -> bool:
     return True
 
 
+def name_unavailable(name: str, track: str, field: str = "method") -> Conflict:
+    """The one answer for a name the caller cannot use, whoever holds it (another user's
+    public or private method, a baseline): it says nothing about the holder (the
+    reply confirmed that a private method of that name existed)."""
+    return Conflict(f"the method name {name!r} is not available on {track}; choose another "
+                    "name", field=field)
+
+
 def _method(session: Session, user: User, name: str, track: str, publish: bool) -> Method:
     m = session.scalar(select(Method).where(Method.name == name, Method.track == track))
     if m is None and user.role != Role.organiser and is_reserved(name):
-        raise Conflict(f"{name!r} is the name of a baseline; choose another method name",
-                       field="method")
+        raise name_unavailable(name, track)
     if m is None:
         m = Method(owner_id=user.id, name=name, track=track, is_public=publish)
         try:
@@ -119,7 +126,7 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
             if m is None:
                 raise
     if m.owner_id != user.id:
-        raise Conflict(f"method {name!r} on {track} belongs to another user", field="method")
+        raise name_unavailable(name, track)
     elif publish:
         if m.hidden_at is not None:
             raise Forbidden(f"method {name!r} was hidden by an organiser; it cannot be "
@@ -131,7 +138,7 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
 def release(session: Session) -> None:
     """End the session's transaction (committing what it holds), so that its connection
     goes back to the pool before slow work: nothing holds a connection while a file is
-    validated, hashed or stored (issue 17: 40 slow uploads exhausted the pool)."""
+    validated, hashed or stored (40 slow uploads exhausted the pool)."""
     if session.in_transaction():
         session.commit()
 

@@ -71,7 +71,7 @@ def stage(stream: BinaryIO, staging_dir: Path, limit: int, chunk: int = 8 * 2**2
 
 class CheckUnavailable(ServiceError):
     """The upload could not be checked on our side (out of memory, a disk error): 503,
-    nothing kept, no quota; the same file may be sent again (issue 17)."""
+    nothing kept, no quota; the same file may be sent again."""
 
     status, code = 503, "unavailable"
 

@@ -14,11 +14,11 @@ from app.services.errors import Conflict, NotFound, ServiceError, Unauthorized
 
 TOKEN_PREFIX = 10  # "fbt_" and 6 of the 43 random characters, shown to tell tokens apart
 LAST_USED_RESOLUTION = timedelta(minutes=1)
-#: Live API tokens per user: issuing one more revokes the oldest (issue 17).
+#: Live API tokens per user: issuing one more revokes the oldest.
 MAX_TOKENS = 20
 
 
-#: local@domain.tld: printable, no spaces, one "@", a dot in the domain (issue 17: "@" was
+#: local@domain.tld: printable, no spaces, one "@", a dot in the domain ("@" was
 #: accepted)
 _EMAIL = re.compile(r"^[^@\s]{1,64}@[^@\s.]+(\.[^@\s.]+)+$")
 EMAIL_MAX = 254
@@ -62,7 +62,7 @@ def create_user(session: Session, email: str, password: str, name: str,
 
 def authenticate(session: Session, email: str, password: str) -> User:
     """The user, or 401; an unknown email costs the same argon2 verification as a known one
-    (issue 17: 619 ms against 16 ms told which addresses have accounts)."""
+    (619 ms against 16 ms told which addresses have accounts)."""
     if len(password) > PASSWORD_MAX:  # never a valid password: no hash of megabytes
         raise Unauthorized("wrong email or password")
     try:

@@ -20,7 +20,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import SessionDep, SettingsDep, StorageDep, in_upload_pool
 from app.db import get_row
-from app.models import Method, Score, State, Submission, UploadSession, User, utcnow
+from app.models import Method, Role, Score, State, Submission, UploadSession, User, utcnow
 from app.services import benchmarks, methods, submissions, upload_sessions, uploads
 from app.services.errors import Conflict, ServiceError
 from app.storage import Storage
@@ -82,9 +82,16 @@ def _method_name(session: Session, user: User, track: str, method: str,
         name = new_name.strip()
         if not name:
             raise ServiceError("give the new method a name", field="new_name")
-        if session.scalar(select(Method).where(Method.name == name, Method.track == track)):
-            raise Conflict(f"a method named {name!r} exists on {track}; choose it in the "
+        mine = session.scalar(select(Method).where(Method.name == name, Method.track == track,
+                                                   Method.owner_id == user.id))
+        if mine is not None:
+            raise Conflict(f"you have a method named {name!r} on {track}; choose it in the "
                            "list or pick another name", field="new_name")
+        taken = session.scalar(select(Method.id).where(Method.name == name,
+                                                       Method.track == track))
+        if taken is not None or (user.role != Role.organiser
+                                 and submissions.is_reserved(name)):
+            raise submissions.name_unavailable(name, track, field="new_name")
         return name
     row = get_row(session, Method, int(method)) if method.isdigit() else None
     if row is None or row.owner_id != user.id or row.track != track:

@@ -255,7 +255,7 @@ def _simple_chunk(data: bytes, line0: int, state: _State, out: IndexScan, file: 
     if rest and (rest.translate(None, b"\r") or data.count(b"\r") != data.count(b"\r\n")):
         return None
     n_lines = data.count(b"\n")
-    if not data.translate(None, b" \t\n\r"):  # blank lines only
+    if not data.strip():  # blank lines only (the chunk holds digits and blanks alone)
         return line0 + n_lines
     values = np.fromstring(data, dtype=np.int64, sep=" ")  # noqa: NPY201 - the text mode
     idx = values - state.base

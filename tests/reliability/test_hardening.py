@@ -1,4 +1,4 @@
-"""Attacks on the running service (issue 17): each reproduces what broke, against a real
+"""Attacks on the running service: each reproduces what broke, against a real
 ``featbench serve`` where it matters.  Memory and event-loop tests measure (RSS of the
 server process, "/health answered while X ran"); none asserts on time."""
 

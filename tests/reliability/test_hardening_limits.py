@@ -1,4 +1,4 @@
-"""Weaknesses found by the attack on the running service (issue 17): rate limits, upload
+"""Weaknesses found by the attack on the running service: rate limits, upload
 sessions, baseline names, exports, account enumeration and lock-out, proxy headers, input
 lengths, half-sent requests and leaky messages.  Each test reproduces the attack."""
 
