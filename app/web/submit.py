@@ -85,7 +85,7 @@ def _method_name(session: Session, user: User, track: str, method: str,
         mine = session.scalar(select(Method).where(Method.name == name, Method.track == track,
                                                    Method.owner_id == user.id))
         if mine is not None:
-            raise Conflict(f"you have a method named {name!r} on {track}; choose it in the "
+            raise Conflict(f"a method named {name!r} exists on {track}; choose it in the "
                            "list or pick another name", field="new_name")
         taken = session.scalar(select(Method.id).where(Method.name == name,
                                                        Method.track == track))

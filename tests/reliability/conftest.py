@@ -340,7 +340,8 @@ def api_env(pg_base: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
     with admin.begin() as conn:
         conn.execute(sa.text(f'CREATE SCHEMA "{schema}"'))
     url = f"{pg_base}?options=-csearch_path%3D{schema}"
-    settings = service_settings(root, url, submissions_per_day=1000, max_active=1000)
+    settings = service_settings(root, url, submissions_per_day=1000, max_active=1000,
+                                max_upload_sessions=1000)
     upgrade(settings.database_url)
     bench = _tiny_bench_at(root)
     register_dir(settings, bench)

@@ -26,8 +26,9 @@ MAN = json.dumps({"track": "point-detection", "method": "hostile", "index_base":
 SHAPES = ["tiny.null.0", "tiny.noise.1", "tiny.noise.2", "tiny.holes.1"]
 
 
-def _zip(path: Path, members: dict[str, bytes | str]) -> Path:
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+def _zip(path: Path, members: dict[str, bytes | str], stored: bool = False) -> Path:
+    comp = zipfile.ZIP_STORED if stored else zipfile.ZIP_DEFLATED
+    with zipfile.ZipFile(path, "w", compression=comp) as z:
         for name, data in members.items():
             z.writestr(name, data)
     return path
@@ -95,9 +96,11 @@ def test_huge_and_malformed_indices_are_located(api_env: ApiEnv, tmp_path: Path)
 
 
 def test_nan_flood_in_detections_is_capped(api_env: ApiEnv, tmp_path: Path) -> None:
-    """10,000 "nan" lines per shape (40,000 problems): 1,000 reported plus the total."""
+    """10,000 "nan" lines per shape (40,000 problems): 1,000 reported plus the total.
+    Stored, not deflated: deflated, each member is refused by the ratio rule first."""
     flood = {f"{s}.pts": "nan\n" * 10_000 for s in SHAPES}
-    r = _post(api_env, _zip(tmp_path / "nan.zip", {"manifest.json": MAN, **flood}))
+    r = _post(api_env, _zip(tmp_path / "nan.zip", {"manifest.json": MAN, **flood},
+                            stored=True))
     assert r.status_code == 422, r.text
     details = r.json()["error"]["details"]
     assert len(details["problems"]) == 1000
