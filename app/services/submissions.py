@@ -148,21 +148,20 @@ def create(session: Session, storage: Storage, settings: Settings, user: User,
            publish: bool = False) -> tuple[Submission, Score]:
     """Validate, store and queue one staged upload (the caller commits; sends after commit).
 
-    In three steps, none of the slow ones inside a transaction: read the benchmark (then
-    the caller's transaction is committed and the connection released); check the
-    per-track size limit, validate and store the file (no connection held); then one short
-    transaction locks the user, charges the quota and inserts the rows, which the caller
-    commits.  The stored object is deleted again if that step fails.
+    In steps, none of the slow ones inside a transaction: read the benchmark (then the
+    caller's transaction is committed and the connection released); check the per-track
+    size limit and validate (no connection held); check the quota (a short read, so an
+    upload over quota is not stored); store the file (no connection held); then one short
+    transaction locks the user, charges the quota again and inserts the rows, which the
+    caller commits.  The stored object is deleted again if that step fails.
 
     Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge`,
     :class:`QuotaExceeded` or :class:`~app.services.uploads.StorageUnavailable`.
     """
     bench = benchmarks.active(session, benchmark_name)
     manifest = benchmarks.manifest_of(bench)
-    track = uploads.peek_track(staged, manifest)
-    if track is not None:  # refuse early, before the file is read or stored (no lock)
-        _charge(session, settings, user, track, lock=False)
     release(session)
+    track = uploads.peek_track(staged, manifest)
     if track is not None and staged.size > settings.upload_limit(track):  # before parsing
         raise TooLarge(f"{track} uploads are limited to {settings.upload_limit(track)} bytes",
                        limit=settings.upload_limit(track))
@@ -171,6 +170,8 @@ def create(session: Session, storage: Storage, settings: Settings, user: User,
         raise TooLarge(f"{bundle.track} uploads are limited to "
                        f"{settings.upload_limit(bundle.track)} bytes")
     name = check_method_name(method_name or bundle.method or "unnamed")
+    _charge(session, settings, user, bundle.track, lock=False)  # refuse before storing
+    release(session)
     key = f"submissions/{staged.sha256[:2]}/{uuid.uuid4().hex}.zip"
     try:  # before the rows: a row never lacks its file
         storage.put_file("uploads", key, staged.path)
