@@ -1,6 +1,9 @@
 """Streaming parser of vertex-index text (``.pts``: one list; ``.regions``: one list per line).
 
-The text is read in chunks of whole lines (:data:`CHUNK_BYTES`) and parsed with numpy: no
+The text is read in chunks of whole lines (:data:`CHUNK_BYTES`; a longer line of plain
+tokens is cut after a blank and continued, its columns and region carried over; only a line
+longer than a chunk that holds a comment or an unusual line break is taken whole) and
+parsed with numpy: no
 Python object per token, so memory is bounded by the chunk and the result, whatever the file
 size.  Lines holding only ASCII digits, signs, whitespace, commas and ``#`` comments (the
 common case) are parsed vectorised; any other line (a float, a word, a non-ASCII character,
@@ -72,11 +75,30 @@ def line_chunks(read: Callable[[int], bytes], limit: int,
             raise TooLong(limit)
         data = carry + data if carry else data
         cut = data.rfind(b"\n") + 1
+        if cut == 0 and len(data) >= chunk and _clean(data):
+            # a long line of plain tokens: cut after a blank, the line continues in the
+            # next chunk (memory stays bounded by the chunk whatever the line length)
+            cut = max(data.rfind(b" "), data.rfind(b"\t"), data.rfind(b",")) + 1
         if cut == 0:  # no line end yet: keep reading (bounded by ``limit``)
             carry = data
             continue
         carry = data[cut:]
         yield data[:cut]
+
+
+_UNCLEAN = b"#\r\x0b\x0c\x1c\x1d\x1e"
+
+
+_UNICODE_BREAKS = (b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9")  # U+0085, U+2028/9
+
+
+def _clean(data: bytes) -> bool:
+    """Whether a piece of a line may be cut at a blank: no comment and no line break of any
+    kind (so the next chunk continues the same line and nothing else; a cut after an ASCII
+    blank never splits a UTF-8 character)."""
+    if len(data.translate(None, _UNCLEAN)) != len(data):
+        return False
+    return data.isascii() or not any(b in data for b in _UNICODE_BREAKS)
 
 
 class TooLong(Exception):
@@ -173,6 +195,10 @@ class _State:
         self.region_keys: set[bytes] = set()
         self.region_list: list[IndexArray] = []
         self.kept_regions: list[int] = []
+        self.col0 = 0  # tokens already seen on a line that continues into the next chunk
+        self.cont_line = -1  # that line (regions: its group is held back until it ends)
+        self.pending: tuple[np.ndarray, np.ndarray] | None = None
+        self.last_row_line = -1  # regions: the last line counted as a row
         self.dup_regions = 0
         self.dup_vertices = 0
 
@@ -187,7 +213,19 @@ class _State:
         self.n_valid += len(values)
 
     def add_regions(self, values: np.ndarray, line_of: np.ndarray) -> None:
-        """``values`` grouped by ``line_of`` (non-decreasing): one region per line."""
+        """``values`` grouped by ``line_of`` (non-decreasing): one region per line; the group
+        of a line that continues into the next chunk is held back until it is complete."""
+        if self.pending is not None:
+            values = np.concatenate([self.pending[0], values])
+            line_of = np.concatenate([self.pending[1], line_of])
+            self.pending = None
+        if len(values) and line_of[-1] == self.cont_line:
+            cut = int(np.searchsorted(line_of, self.cont_line))
+            self.pending = (values[cut:], line_of[cut:])
+            values, line_of = values[:cut], line_of[:cut]
+        self._regions(values, line_of)
+
+    def _regions(self, values: np.ndarray, line_of: np.ndarray) -> None:
         if not len(values):
             return
         n = int(np.count_nonzero(np.r_[True, line_of[1:] != line_of[:-1]]))
@@ -212,6 +250,10 @@ class _State:
         self.n_valid += n
 
     def finish(self, out: IndexScan) -> None:
+        if self.pending is not None:
+            values, line_of = self.pending
+            self.pending = None
+            self._regions(values, line_of)
         out.n_valid = self.n_valid
         if self.regions:
             out.n_duplicates = self.dup_regions
@@ -282,8 +324,10 @@ def _simple_chunk(data: bytes, line0: int, state: _State, out: IndexScan, file: 
 def _scan_chunk(data: bytes, line0: int, state: _State, out: IndexScan, file: str,
                 shape_id: str, budget: int) -> int:
     """Parse one chunk of whole lines following line ``line0``; returns its last line."""
+    state.cont_line = -1 if data.endswith(b"\n") else line0 + 1 + data.count(b"\n")
     done = _simple_chunk(data, line0, state, out, file, shape_id, budget)
     if done is not None:
+        _continue(state, data, data.rsplit(b"\n", 1)[-1].replace(b",", b" ").split())
         return done
     a = np.frombuffer(data, dtype=np.uint8)
     n = len(a)
@@ -354,8 +398,13 @@ def _scan_chunk(data: bytes, line0: int, state: _State, out: IndexScan, file: st
     val[neg] = -val[neg]
     feed = _Feed(state, out, file, shape_id, budget)
     g_line = first_line[gp]
+    last = n_pieces - 1
+    tail = (texts[last] if last in texts else
+            data[starts[last]:stops[last]].decode("ascii", "replace"))
+    col0 = state.col0
     if not bad_ids:
         feed.good(val, g_line, gp)
+        _continue(state, data, tail.replace(",", " ").split())
         return int(line0 + k[:len(nl)].sum())
     # file order: runs of good pieces (vectorised) between runs of bad pieces
     bad_runs: list[list[int]] = []
@@ -368,12 +417,21 @@ def _scan_chunk(data: bytes, line0: int, state: _State, out: IndexScan, file: st
     for run in bad_runs:
         lo, hi = np.searchsorted(gp, [prev, run[0]])
         feed.good(val[lo:hi], g_line[lo:hi], gp[lo:hi])
-        feed.slow((int(first_line[i]) + off, col, tok) for i in run
-                  for off, col, tok in _slow_tokens(texts[i]))
+        feed.slow((int(first_line[i]) + off, col + (col0 if i == 0 and off == 0 else 0), tok)
+                  for i in run for off, col, tok in _slow_tokens(texts[i]))
         prev = run[-1] + 1
     lo = np.searchsorted(gp, prev)
     feed.good(val[lo:], g_line[lo:], gp[lo:])
+    _continue(state, data, [t for _, _, t in _slow_tokens(tail)])
     return int(line0 + k[:len(nl)].sum())
+
+
+def _continue(state: _State, data: bytes, tail_tokens: list[object]) -> None:
+    """After a chunk: how many tokens the line it leaves open already has (0 if none)."""
+    if data.endswith(b"\n"):
+        state.col0 = 0
+    else:
+        state.col0 = (state.col0 if b"\n" not in data else 0) + len(tail_tokens)
 
 
 class _Feed:
@@ -394,9 +452,13 @@ class _Feed:
                        shape_id=self.shape_id, file=self.file, line=line, column=col)
 
     def _rows(self, lines: np.ndarray, n_tokens: int) -> None:
-        if self.state.regions:
-            self.out.n_rows += int(np.count_nonzero(np.r_[True, lines[1:] != lines[:-1]])) \
-                if len(lines) else 0
+        st = self.state
+        if st.regions:
+            if len(lines):
+                new = np.r_[True, lines[1:] != lines[:-1]]
+                new[0] = lines[0] != st.last_row_line
+                self.out.n_rows += int(np.count_nonzero(new))
+                st.last_row_line = int(lines[-1])
         else:
             self.out.n_rows += n_tokens
 
@@ -414,6 +476,7 @@ class _Feed:
             if room > 0:
                 pick = bad[:room]
                 cols = pick - np.searchsorted(pieces, pieces[pick]) + 1
+                cols[pieces[pick] == 0] += st.col0  # a line continued from the last chunk
                 self.out.problems += [self._out_of_range(int(v), int(ln), int(c)) for v, ln, c
                                       in zip(val[pick].tolist(), lines[pick].tolist(),
                                              cols.tolist(), strict=True)]
@@ -456,7 +519,7 @@ class _Feed:
                        np.concatenate([p[1] for p in pending]))
             pending.clear()
 
-        last_line, n_lines, n_tokens = -1, 0, 0
+        last_line, n_lines, n_tokens = st.last_row_line, 0, 0
         for line, col, tok in tokens:
             n_tokens += 1
             if line != last_line:
@@ -479,4 +542,6 @@ class _Feed:
             if len(idx) >= _BATCH:
                 flush(final=False)
         flush(final=True)
+        if st.regions:
+            st.last_row_line = last_line
         self.out.n_rows += n_lines if st.regions else n_tokens
