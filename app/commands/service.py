@@ -237,10 +237,15 @@ def _start_first_build(settings: Any) -> Any:
                             start_new_session=True)
 
 
-def uvicorn_server(app: Any, host: str, port: int) -> Any:
+def uvicorn_server(app: Any, host: str, port: int, settings: Any) -> Any:
+    """The uvicorn server of ``featbench serve``: header timeout, connection cap and proxy
+    headers as :func:`app.http_server.uvicorn_options` sets them."""
     import uvicorn
 
-    return uvicorn.Server(uvicorn.Config(app, host=host, port=port))
+    from app.http_server import uvicorn_options
+
+    return uvicorn.Server(uvicorn.Config(app, host=host, port=port,
+                                         **uvicorn_options(settings)))
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -266,7 +271,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         first_start.write_status(settings, state="starting", done=0,
                                  total=first_start.default_total())
     app = create_app(settings)
-    server = uvicorn_server(app, args.host, args.port)
+    server = uvicorn_server(app, args.host, args.port, settings)
     started: dict[str, Any] = {}
 
     def after_start() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import uuid
 from datetime import UTC, datetime, time, timedelta
 
@@ -33,6 +34,7 @@ from evaluation.version import EVALUATOR_VERSION
 #: so they are 404 rather than a database error (issue 10).
 MAX_ID = 2**31 - 1
 METHOD_NAME_MAX = 100  # Method.name / UploadSession.method columns
+log = logging.getLogger("featbench.submissions")
 
 
 def check_method_name(name: str) -> str:
@@ -84,10 +86,13 @@ def check_active(session: Session, settings: Settings, user: User) -> None:
                             f"(limit {q['max_active']})", **q)
 
 
-def _charge(session: Session, settings: Settings, user: User, track: str) -> None:
+def _charge(session: Session, settings: Settings, user: User, track: str,
+            lock: bool = True) -> None:
+    """Refuse past the daily quota or MAX_ACTIVE (``lock``: under the user's row lock)."""
     if user.role == Role.organiser:
         return
-    _lock_user(session, user)
+    if lock:
+        _lock_user(session, user)
     q = quota(session, settings, user, track)
     if q["used"] >= settings.submissions_per_day:  # type: ignore[operator]
         raise QuotaExceeded(f"daily limit of {q['limit']} {track} submissions reached; "
@@ -97,8 +102,31 @@ def _charge(session: Session, settings: Settings, user: User, track: str) -> Non
                             f"(limit {q['max_active']})", **q)
 
 
+def is_reserved(name: str) -> bool:
+    """A baseline's name (``fps-400``, ``harris3d-ring1``, ``random-N`` ...): reserved for
+    the organisers' baseline runs, whatever the case (a participant's
+    ``fps-400`` made the baseline fail)."""
+    from evaluation.methods import registry
+
+    try:
+        registry.get(name.strip().lower())
+    except KeyError:
+        return False
+    return True
+
+
+def name_unavailable(name: str, track: str, field: str = "method") -> Conflict:
+    """The one answer for a name the caller cannot use, whoever holds it (another user's
+    public or private method, a baseline): it says nothing about the holder (the
+    reply confirmed that a private method of that name existed)."""
+    return Conflict(f"the method name {name!r} is not available on {track}; choose another "
+                    "name", field=field)
+
+
 def _method(session: Session, user: User, name: str, track: str, publish: bool) -> Method:
     m = session.scalar(select(Method).where(Method.name == name, Method.track == track))
+    if m is None and user.role != Role.organiser and is_reserved(name):
+        raise name_unavailable(name, track)
     if m is None:
         m = Method(owner_id=user.id, name=name, track=track, is_public=publish)
         try:
@@ -109,7 +137,7 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
             if m is None:
                 raise
     if m.owner_id != user.id:
-        raise Conflict(f"method {name!r} on {track} belongs to another user", field="method")
+        raise name_unavailable(name, track)
     elif publish:
         if m.hidden_at is not None:
             raise Forbidden(f"method {name!r} was hidden by an organiser; it cannot be "
@@ -118,34 +146,80 @@ def _method(session: Session, user: User, name: str, track: str, publish: bool) 
     return m
 
 
+def release(session: Session) -> None:
+    """End the session's transaction (committing what it holds), so that its connection
+    goes back to the pool before slow work: nothing holds a connection while a file is
+    validated, hashed or stored (40 slow uploads exhausted the pool)."""
+    if session.in_transaction():
+        session.commit()
+
+
 def create(session: Session, storage: Storage, settings: Settings, user: User,
            benchmark_name: str, staged: uploads.Staged, method_name: str | None = None,
            publish: bool = False, priority: int = PARTICIPANT) -> tuple[Submission, Score]:
     """Validate, store and queue one staged upload (the caller commits; sends after commit).
 
-    Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge` or
-    :class:`QuotaExceeded`.
+    In steps, none of the slow ones inside a transaction: read the benchmark (then the
+    caller's transaction is committed and the connection released); check the per-track
+    size limit and validate (no connection held); check the quota (a short read, so an
+    upload over quota is not stored); store the file (no connection held); then one short
+    transaction locks the user, charges the quota again and inserts the rows, which the
+    caller commits.  The stored object is deleted again if that step fails.
+
+    Raises :class:`InvalidSubmission` (nothing stored, no quota), :class:`TooLarge`,
+    :class:`QuotaExceeded` or :class:`~app.services.uploads.StorageUnavailable`.
     """
     bench = benchmarks.active(session, benchmark_name)
-    bundle = uploads.validate(staged, benchmarks.manifest_of(bench))
+    manifest = benchmarks.manifest_of(bench)
+    release(session)
+    track = uploads.peek_track(staged, manifest)
+    if track is not None and staged.size > settings.upload_limit(track):  # before parsing
+        raise TooLarge(f"{track} uploads are limited to {settings.upload_limit(track)} bytes",
+                       limit=settings.upload_limit(track))
+    bundle = uploads.validate(staged, manifest)
     if staged.size > settings.upload_limit(bundle.track):
         raise TooLarge(f"{bundle.track} uploads are limited to "
                        f"{settings.upload_limit(bundle.track)} bytes")
     name = check_method_name(method_name or bundle.method or "unnamed")
-    _charge(session, settings, user, bundle.track)
-    method = _method(session, user, name, bundle.track, publish)
+    _charge(session, settings, user, bundle.track, lock=False)  # refuse before storing
+    release(session)
     key = f"submissions/{staged.sha256[:2]}/{uuid.uuid4().hex}.zip"
-    sub = Submission(user_id=user.id, method_id=method.id, benchmark_id=bench.id,
-                     track=bundle.track, size=staged.size, sha256=staged.sha256,
-                     storage_key=key)
-    session.add(sub)
-    session.flush()
-    score = new_score(session, settings, sub, bench, priority)
-    try:  # before commit: a row never lacks its file
+    try:  # before the rows: a row never lacks its file
         storage.put_file("uploads", key, staged.path)
-    except StorageError as exc:  # full or unreachable: the caller rolls back, no quota
+    except StorageError as exc:  # full or unreachable: nothing kept, no quota
         raise uploads.StorageUnavailable() from exc
+    try:
+        _charge(session, settings, user, bundle.track)
+        method = _method(session, user, name, bundle.track, publish)
+        sub = Submission(user_id=user.id, method_id=method.id, benchmark_id=bench.id,
+                         track=bundle.track, size=staged.size, sha256=staged.sha256,
+                         storage_key=key)
+        session.add(sub)
+        session.flush()
+        score = new_score(session, settings, sub, bench, priority)
+    except BaseException:
+        discard_object(storage, key)
+        raise
     return sub, score
+
+
+def discard_object(storage: Storage, key: str | None) -> None:
+    """Delete a stored upload whose rows were not committed (best effort)."""
+    if not key:
+        return
+    try:
+        storage.delete("uploads", key)
+    except Exception:  # noqa: BLE001 - an orphan object is harmless; the answer matters
+        log.warning("could not delete the uncommitted upload %s", key, exc_info=True)
+
+
+def commit_or_discard(session: Session, storage: Storage, sub: Submission) -> None:
+    """Commit an accepted upload; if the commit fails, delete its stored object."""
+    try:
+        session.commit()
+    except BaseException:
+        discard_object(storage, sub.storage_key)
+        raise
 
 
 def new_score(session: Session, settings: Settings, sub: Submission, bench: Benchmark,

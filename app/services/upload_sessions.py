@@ -14,14 +14,23 @@ import shutil
 import uuid
 from datetime import timedelta
 from pathlib import Path
+from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
-from app.models import Score, Submission, UploadSession, User, utcnow
+from app.models import Role, Score, Submission, UploadSession, User, utcnow
 from app.services import benchmarks, submissions, uploads
-from app.services.errors import Conflict, InvalidSubmission, NotFound, ServiceError, TooLarge
+from app.services.errors import (
+    Conflict,
+    InvalidSubmission,
+    NotFound,
+    QuotaExceeded,
+    ServiceError,
+    TooLarge,
+)
 from app.storage import Storage
 
 SESSION_IDLE_S = 24 * 3600
@@ -46,7 +55,14 @@ def start(session: Session, settings: Settings, user: User, benchmark: str, size
                        limit=settings.max_upload_bytes_dense)
     if method is not None:
         method = submissions.check_method_name(method)
-    submissions.check_active(session, settings, user)
+    submissions.check_active(session, settings, user)  # locks the user: the count below holds
+    n_open = session.scalar(select(func.count()).select_from(UploadSession)
+                            .where(UploadSession.user_id == user.id)) or 0
+    if user.role != Role.organiser and n_open >= settings.max_upload_sessions:
+        raise QuotaExceeded(f"{n_open} upload sessions are open (limit "
+                            f"{settings.max_upload_sessions}); complete one, or it expires "
+                            f"after {SESSION_IDLE_S // 3600} h idle", open=n_open,
+                            limit=settings.max_upload_sessions)
     row = UploadSession(id=uuid.uuid4().hex, user_id=user.id, benchmark=benchmark,
                         method=method, publish=publish, size=size, sha256=sha256)
     session.add(row)
@@ -118,10 +134,39 @@ class ChunkWriter:
         return self.row.offset
 
 
+async def receive_chunk(session: Session, settings: Settings, user: User, session_id: str,
+                        request: Any) -> tuple[UploadSession, int]:
+    """Stream one PUT's body into the session's file at its Content-Range and commit the
+    offset.  Every database call and file write runs in the thread pool: a lock wait or a
+    slow disk never blocks the event loop."""
+    def open_writer() -> tuple[UploadSession, ChunkWriter]:
+        row = get(session, user, session_id)
+        start, end = parse_range(request.headers.get("content-range"), row.size)
+        writer = ChunkWriter(settings, row, start, end)
+        submissions.release(session)  # no connection held while the body arrives
+        return row, writer
+
+    row, writer = await run_in_threadpool(open_writer)
+    try:
+        async for data in request.stream():
+            if data:
+                await run_in_threadpool(writer.feed, data)
+    finally:
+        offset = await run_in_threadpool(writer.finish)  # raises if the chunk is incomplete
+
+    def commit() -> None:
+        session.add(row)
+        session.commit()
+
+    await run_in_threadpool(commit)
+    return row, offset
+
+
 def complete(session: Session, storage: Storage, settings: Settings, user: User,
              row: UploadSession) -> tuple[Submission, Score]:
     if row.offset != row.size:
         raise Conflict(f"{row.offset} of {row.size} bytes received", offset=row.offset)
+    submissions.release(session)  # no connection held while the file is hashed
     path = _path(settings, row.id)
     h = hashlib.sha256()
     with open(path, "rb") as f:
