@@ -111,7 +111,7 @@ def test_nan_flood_in_detections_is_capped(api_env: ApiEnv, tmp_path: Path) -> N
 def test_nan_flood_in_descriptors_is_scored_not_crashed(api_env: ApiEnv, tmp_path: Path) -> None:
     """protocol.md: NaN/inf descriptor rows are accepted with a warning and scored as
     never-matching; the result must still be valid JSON in the database (no NaN literal)."""
-    from tests.service.conftest import Recorder
+    from tests.service.conftest import Recorder, score_until_done
     from worker import tasks
 
     path = tmp_path / "descnan.zip"
@@ -127,7 +127,7 @@ def test_nan_flood_in_descriptors_is_scored_not_crashed(api_env: ApiEnv, tmp_pat
     try:
         with ctx.session() as s:
             score_id = int(s.scalar(sa.select(Score.id).where(Score.submission_id == sid)))
-        outcome = tasks.run_score(ctx, score_id, 1)
+        outcome = score_until_done(ctx, score_id)
     finally:
         ctx.close()
     body = api_env.client.get(f"/api/v1/submissions/{sid}", headers=api_env.participant)
@@ -275,7 +275,8 @@ def test_schemathesis_finds_no_server_error(api_env: ApiEnv) -> None:
 
 def test_unreachable_database_is_a_503(tmp_path: Path) -> None:
     """No server on the database port: every route that needs it answers 503 with
-    Retry-After (the error shape), not a 500; the health check still answers."""
+    Retry-After (the error shape), not a 500; the health check too (it reports workers and
+    queues from the database), so a load balancer takes the instance out."""
     import warnings
 
     from app.main import create_app
@@ -289,7 +290,9 @@ def test_unreachable_database_is_a_503(tmp_path: Path) -> None:
     url = f"postgresql+psycopg://nobody@127.0.0.1:{free_port()}/none?connect_timeout=2"
     app = create_app(service_settings(tmp_path, url), sender=Recorder())
     with TestClient(app, raise_server_exceptions=False) as c:
-        assert c.get("/api/v1/health").status_code == 200
+        health = c.get("/api/v1/health")  # it reads workers and queues: it says so
+        assert health.status_code == 503 and health.json()["error"]["code"] == "unavailable"
+        assert health.headers["Retry-After"] == "30"
         for method, path in (("GET", "/api/v1/benchmarks"), ("GET", "/api/v1/submissions"),
                              ("GET", "/api/v1/leaderboards/tiny/point-detection")):
             r = c.request(method, path, headers={"Authorization": "Bearer fbt_x"})

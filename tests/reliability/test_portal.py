@@ -92,7 +92,7 @@ class Portal:
 @pytest.fixture(scope="module")
 def portal(api_env: ApiEnv, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Portal]:
     from evaluation.plots import result_plots
-    from tests.service.conftest import Recorder
+    from tests.service.conftest import Recorder, score_until_done
     from worker import tasks
 
     ctx = Ctx(api_env, tmp_path_factory.mktemp("portal"))
@@ -100,7 +100,7 @@ def portal(api_env: ApiEnv, tmp_path_factory: pytest.TempPathFactory) -> Iterato
     wctx = tasks.Context(api_env.settings)
     wctx.sender = Recorder()
     try:
-        assert tasks.run_score(wctx, ctx.score_id(sid), 1) == "scored"
+        assert score_until_done(wctx, ctx.score_id(sid)) == "scored"
         with wctx.session() as s:
             result = s.scalar(sa.text("select result from score where submission_id = :s"),
                               {"s": sid})

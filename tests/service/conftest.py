@@ -126,6 +126,33 @@ class Recorder:
         self.sent.append(s)
 
 
+def score_until_done(ctx, score_id: int, attempt: int = 1, limit: int = 100) -> str:
+    """Run score messages until ``score_id`` is no longer queued; its last outcome.
+
+    A score message is a slot of its lane (:mod:`app.services.scheduler`): it claims the
+    lane's next score in the fair order, which is another one when older scores wait.
+    """
+    import sqlalchemy as sa
+
+    from app.models import Score
+    from worker import tasks
+
+    outcome = "noop"
+    for _ in range(limit):
+        with ctx.session() as s:
+            state = s.scalar(sa.select(Score.state).where(Score.id == score_id))
+        if str(getattr(state, "value", state)) != "queued":
+            return outcome
+        got = tasks.run_score(ctx, score_id, attempt)
+        with ctx.session() as s:
+            row = s.execute(sa.select(Score.state, Score.attempt)
+                            .where(Score.id == score_id)).one()
+        if str(getattr(row.state, "value", row.state)) != "queued":
+            return got
+        attempt = row.attempt
+    raise AssertionError(f"score {score_id} still queued after {limit} messages")
+
+
 def service_settings(tmp_path: Path, database_url: str, **kw: object) -> Settings:
     kw = {"rate_api_anonymous": 0, "rate_api_per_token": 0, "rate_login_per_ip": 0,
           "rate_login_per_account": 0, "rate_pages_per_ip": 0, "rate_signup_per_ip": 0,
