@@ -32,6 +32,9 @@ PARTIAL_TOLERANCE = 0.03
 MICROHOLES_LOOPS = 0.95
 #: Isometry acceptance (recipe B and built-in poses): median, p95 edge change, area change.
 ISOMETRY_BOUNDS = (0.01, 0.20, 0.01)
+#: View: kept-vertex fraction within this of the kept-area fraction (a view removes
+#: surface, not triangulation detail).
+VIEW_VERTEX_AREA_GAP = 0.10
 #: Sampling: normal flips at most 0.5 % of faces.
 SAMPLING_MAX_FLIPS = 0.005
 
@@ -148,6 +151,26 @@ def _class_checks(null: NullContext, cls: str, strength: int, result: TransformR
         got = qa["kept_area_fraction"]
         _require(abs(got - target) <= PARTIAL_TOLERANCE, shape_id, "kept-area",
                  f"kept {got:.4f}, expected {target:.2f} +- {PARTIAL_TOLERANCE}")
+    if cls == "view":
+        frac_v = y.n_vertices / null.shape.n_vertices
+        gap = abs(frac_v - qa["kept_area_fraction"])
+        qa["kept_vertex_fraction"] = float(frac_v)
+        qa["vertex_area_gap"] = float(gap)
+        cams, spacing = result.params["cameras"], result.params["spacing_deg"]
+        # cameras all round the axis, at most 120 degrees apart: nearly everything is seen,
+        # so vertices and area must go together (fewer cameras may hide a finely meshed
+        # part, e.g. michael0's face from behind, and that is an occlusion, not an error)
+        if cams >= 3 and cams * spacing >= 360.0 - 1e-9:
+            _require(gap <= VIEW_VERTEX_AREA_GAP, shape_id, "kept-area",
+                     f"kept {frac_v:.3f} of the vertices for "
+                     f"{qa['kept_area_fraction']:.3f} of the area")
+        seen_v, holes = view_visibility_check(null, result)
+        qa["seen_vertex_fraction"] = seen_v
+        qa["interior_holes"] = holes
+        _require(abs(frac_v - seen_v) <= VIEW_VERTEX_AREA_GAP, shape_id, "kept-area",
+                 f"kept {frac_v:.3f} of the vertices, the per-vertex test sees {seen_v:.3f}")
+        _require(holes == 0, shape_id, "structure",
+                 f"{holes} holes inside the surface every camera sees")
     if cls == "sampling":
         _require(y.n_vertices <= result.params["n_t"], shape_id, "kept-area",
                  f"{y.n_vertices} vertices > n_t = {result.params['n_t']}")
@@ -160,6 +183,42 @@ def _class_checks(null: NullContext, cls: str, strength: int, result: TransformR
         _require(ok, shape_id, "isometry",
                  f"median {qa['edge_change_median']:.4f}, p95 {qa['edge_change_p95']:.4f}, "
                  f"area {qa['area_change']:+.4f}")
+
+
+def view_visibility_check(null: NullContext, result: TransformResult) -> tuple[float, int]:
+    """Per-vertex visibility of a view: (fraction seen by some camera, interior holes).
+
+    Both use the per-vertex test of
+    :func:`evaluation.transforms.view.vertices_seen_by_every_camera` (one camera at a time
+    for the first), independent of the transform's per-face test.  An interior hole: the
+    removed null vertices are grouped by the null's edges; a group is such a hole when
+    every vertex in it passes the test of every camera: no occlusion, back face or
+    grazing angle explains it.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    from evaluation.transforms import view
+    from evaluation.transforms.common import edge_graph
+
+    x = null.shape
+    p = result.params
+    origins = [np.asarray(o, dtype=np.float64) for o in p["camera_origins"]]
+    args = (null.centroid, np.asarray(p["axis"]), float(p["half_width"]),
+            float(p["occlusion_tolerance"]))
+    some = np.zeros(x.n_vertices, dtype=bool)
+    for o in origins:
+        some |= view.vertices_seen_by_every_camera(x, [o], *args)
+    seen_frac = float(some.mean())
+    removed = np.ones(x.n_vertices, dtype=bool)
+    removed[result.y_to_x] = False
+    if not removed.any():
+        return seen_frac, 0
+    seen = view.vertices_seen_by_every_camera(x, origins, *args)
+    idx = np.flatnonzero(removed)
+    g = edge_graph(x)[idx][:, idx]
+    _, labels = connected_components(g, directed=False)
+    unseen = np.bincount(labels, weights=~seen[idx])
+    return seen_frac, int((unseen == 0).sum())
 
 
 #: Per-class quantity that must be monotone in the strength (§7.2.9): key, direction and

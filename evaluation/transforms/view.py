@@ -5,13 +5,19 @@
 * **Cameras.** On a circle about that axis through the centroid c, radius 2·bbox_diag, with
   a seeded phase and the class's angular spacing; pinholes aimed at c whose image covers a
   half-width of 0.6·bbox_diag at c, the axis being the image's up direction.
-* **Resolution.** R × R rays, R = clamp(⌈2.4·bbox_diag/h⌉, 1024, 4096).
-* **Visibility.** A face is seen if it is the first hit of a ray (trimesh + embreex) with
-  |n_f·v̂| ≥ cos 80°, united over the cameras.  The vertices of the seen faces are kept, then
-  ``submesh`` and ``largest_comp``.  (Ours: keeping the seen faces alone leaves the unhit
-  faces between them — sub-pixel or grazing — as pinholes that split the seen part of the
-  built-in null into 300–800 edge-connected pieces, and ``largest_comp`` then dropped whole
-  limbs, up to 11 % of A.  ``submesh`` restores a face whose three corners are all seen.)
+* **Visibility (per face, ours).** Face f is seen by a camera when its centroid is inside
+  the image, the face is within 80° of facing the camera (|n·v̂| ≥ cos 80°, with n the face
+  normal or the best of its three area-weighted vertex normals) and the segment from the
+  camera to the centroid meets no other surface first (one embree ray per face and
+  camera, trimesh + embreex, float32 tolerance 1e-5 of the camera distance).  Every face
+  is tested whatever its size, so only occluded, grazing or back surface goes; an image
+  of R × R rays (the previous recipe) missed every face smaller than a pixel and punched
+  126 holes in michael0's finely meshed face at view 1.  The seen faces' vertices are kept,
+  then ``submesh`` and ``largest_comp``.
+* **QA** (:mod:`evaluation.transforms.qa`): the kept-vertex fraction within 0.1 of the
+  fraction of vertices an independent per-vertex test sees, and of the kept-area fraction
+  when the cameras surround the axis (≥ 3, at most 120° apart); no removed patch whose
+  every vertex every camera sees.
 * **Retry (ours).** Strength k targets the kept area of the §3.11 table; a camera draw whose
   kept area is more than 0.07 off is redrawn (at most 6 draws, then the closest draw).  This
   keeps each strength's severity comparable across nulls and seeds, and the kept area
@@ -40,8 +46,10 @@ KEPT_AREA_BUILTIN: dict[int, float] = {1: 0.94, 2: 0.90, 3: 0.80, 4: 0.61, 5: 0.
 AXIS_TILT_DEG = 20.0        # axis tilt ~ U(−20°, 20°)
 RADIUS_OVER_DIAG = 2.0      # camera circle radius / bbox_diag
 HALF_WIDTH_OVER_DIAG = 0.6  # image half-width at c / bbox_diag
-RES_FACTOR = 2.4            # R = ceil(2.4 bbox_diag / h) ...
-RES_RANGE = (1024, 4096)    # ... clamped
+#: Occlusion tolerance / camera distance: a first hit this close before the target face's
+#: centroid is that face (float32 embree hits scatter by ~1e-6 of the distance; 1e-5 of
+#: 524 units on michael0 is 0.005, a tenth of its 5th-percentile edge).
+OCCLUSION_TOLERANCE = 1e-5
 GRAZING_DEG = 80.0          # keep hits with |n_f . v| >= cos 80°
 RETRY_TOLERANCE = 0.07      # redraw the cameras when |kept − table| exceeds this
 MAX_DRAWS = 6               # camera draws per strength
@@ -68,28 +76,6 @@ def _perpendicular_basis(a: npt.NDArray[np.float64]) -> tuple[np.ndarray, np.nda
     return u, np.cross(a, u)
 
 
-def resolution(null: NullContext) -> int:
-    """R = clamp(⌈2.4·bbox_diag/h⌉, 1024, 4096)."""
-    r = int(np.ceil(RES_FACTOR * null.bbox_diag / null.h))
-    return int(np.clip(r, *RES_RANGE))
-
-
-def camera_rays(centre: npt.NDArray[np.float64], origin: npt.NDArray[np.float64],
-                up: npt.NDArray[np.float64], half_width: float,
-                res: int) -> npt.NDArray[np.float64]:
-    """(res², 3) unit ray directions of a pinhole at ``origin`` aimed at ``centre``."""
-    fwd = centre - origin
-    fwd /= np.linalg.norm(fwd)
-    up = up - (up @ fwd) * fwd
-    up /= np.linalg.norm(up)
-    right = np.cross(fwd, up)
-    s = (np.arange(res) + 0.5) / res * 2.0 - 1.0
-    sx, sy = np.meshgrid(s, s, indexing="xy")
-    target = (centre + half_width * (sx.reshape(-1, 1) * right + sy.reshape(-1, 1) * up))
-    d = target - origin
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 def _caster(shape: Shape) -> Any:
     """The embree ray caster of ``shape`` (built once per Shape object, cached weakly)."""
     caster = _CASTERS.get(shape)
@@ -102,25 +88,89 @@ def _caster(shape: Shape) -> Any:
     return caster
 
 
-def visible_faces(shape: Shape, origins: list[np.ndarray], centre: np.ndarray,
-                  up: np.ndarray, half_width: float, res: int) -> npt.NDArray[np.bool_]:
-    """(F,) bool: first hit of some ray with |n_f·v̂| ≥ cos 80°, over all cameras."""
+def unoccluded(shape: Shape, origin: npt.NDArray[np.float64],
+               targets: npt.NDArray[np.float64], tolerance: float) -> npt.NDArray[np.bool_]:
+    """(m,) bool: the segment from ``origin`` to each target point meets no surface first.
+
+    A target is unoccluded when the first hit of the ray towards it lies no nearer than
+    ``tolerance`` before it (embree works in float32: hits on the target's own face come
+    back ~1e-5 of the distance off).
+    """
     caster = _caster(shape)
+    d = targets - origin
+    dist = np.linalg.norm(d, axis=1)
+    ok = dist > 0
+    d = d / np.where(ok, dist, 1.0)[:, None]
+    first = np.full(len(d), np.inf)
+    for c0 in range(0, len(d), _RAY_CHUNK):
+        dd = d[c0:c0 + _RAY_CHUNK]
+        _, ray, loc = caster.intersects_id(np.broadcast_to(origin, dd.shape), dd,
+                                           multiple_hits=False, return_locations=True)
+        first[c0 + ray] = np.linalg.norm(loc - origin, axis=1)
+    return ok & (first >= dist - tolerance)
+
+
+def in_frustum(origin: npt.NDArray[np.float64], centre: npt.NDArray[np.float64],
+               up: npt.NDArray[np.float64], half_width: float,
+               points: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
+    """(m,) bool: the point projects inside the square image of half-width ``half_width`` at c."""
+    fwd = centre - origin
+    depth_c = float(np.linalg.norm(fwd))
+    fwd /= depth_c
+    up = up - (up @ fwd) * fwd
+    up /= np.linalg.norm(up)
+    right = np.cross(fwd, up)
+    rel = points - origin
+    z = rel @ fwd
+    lim = half_width / depth_c * z
+    return (z > 0) & (np.abs(rel @ right) <= lim) & (np.abs(rel @ up) <= lim)
+
+
+def visible_faces_per_camera(shape: Shape, origins: list[np.ndarray], centre: np.ndarray,
+                             up: np.ndarray, half_width: float,
+                             tolerance: float) -> npt.NDArray[np.bool_]:
+    """(n_cameras, F) bool: face f is seen by camera j.
+
+    Seen = its centroid is in the image, the face is within 80° of facing the camera
+    (|n_f·v̂| ≥ cos 80°, v̂ from the centroid to the camera) and the segment from the
+    camera to the centroid is unoccluded (:func:`unoccluded`).  The test is two-sided: on
+    a closed surface a back face is always occluded by the front one, and face
+    orientation is not trusted (TOSCA michael0's neck is a patch of flipped faces).
+    The angle is that of the face normal or of the best of its three area-weighted vertex
+    normals: sliver faces (the seam between michael0's finely meshed head and its neck)
+    have face normals tangent to the surface and would otherwise fail everywhere.  Every face is
+    tested on its own, whatever its size: no image sampling.
+    """
+    from evaluation.transforms.common import vertex_normals
+
     p = shape.vertices[shape.faces]
+    cen = p.mean(axis=1)
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    vn = vertex_normals(shape)[shape.faces]  # (F, 3, 3) area-weighted corner normals
     cos_min = np.cos(np.radians(GRAZING_DEG))
-    seen = np.zeros(shape.n_faces, dtype=bool)
-    for o in origins:
-        dirs = camera_rays(centre, o, up, half_width, res)
-        for c0 in range(0, len(dirs), _RAY_CHUNK):
-            d = dirs[c0:c0 + _RAY_CHUNK]
-            hit = np.asarray(caster.intersects_first(np.broadcast_to(o, d.shape), d))
-            ok = hit >= 0
-            fi, di = hit[ok], d[ok]
-            good = np.abs(np.einsum("ij,ij->i", n[fi], di)) >= cos_min
-            seen[fi[good]] = True
-    return seen
+    out = np.zeros((len(origins), shape.n_faces), dtype=bool)
+    for j, o in enumerate(origins):
+        v = o - cen
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        corner = np.abs(np.einsum("ikj,ij->ik", vn, v)).max(axis=1)
+        facing = np.maximum(np.abs(np.einsum("ij,ij->i", n, v)), corner) >= cos_min
+        cand = np.flatnonzero(facing & in_frustum(o, centre, up, half_width, cen))
+        out[j, cand] = unoccluded(shape, o, cen[cand], tolerance)
+    return out
+
+
+def visible_faces(shape: Shape, origins: list[np.ndarray], centre: np.ndarray,
+                  up: np.ndarray, half_width: float,
+                  tolerance: float | None = None) -> npt.NDArray[np.bool_]:
+    """(F,) bool: faces seen by at least one camera (:func:`visible_faces_per_camera`).
+
+    ``tolerance`` defaults to ``OCCLUSION_TOLERANCE`` times the camera distance.
+    """
+    if tolerance is None:
+        tolerance = OCCLUSION_TOLERANCE * float(np.linalg.norm(origins[0] - centre))
+    return visible_faces_per_camera(shape, origins, centre, up, half_width,
+                                    tolerance).any(axis=0)
 
 
 def camera_setup(null: NullContext, n_cams: int, spacing_deg: float,
@@ -160,35 +210,67 @@ def transform(null: NullContext, strength: int, rng: np.random.Generator) -> Tra
         raise ValueError(f"strength must be in 1..5, got {strength}")
     rng = np.random.default_rng(rng)
     n_cams, spacing = CAMERAS[k]
-    res = resolution(null)
     half = HALF_WIDTH_OVER_DIAG * null.bbox_diag
+    tol = OCCLUSION_TOLERANCE * RADIUS_OVER_DIAG * null.bbox_diag
     shape = null.shape
     target = KEPT_AREA_BUILTIN[k]
-    best: tuple[float, Any, Any, Any, Any] | None = None
+    best: tuple[float, Any, Any, Any, Any, Any] | None = None
     draws = 0
     for _ in range(MAX_DRAWS):
         draws += 1
         setup = camera_setup(null, n_cams, spacing, rng)
-        seen = visible_faces(shape, setup["origins"], null.centroid, setup["axis"], half, res)
+        per_cam = visible_faces_per_camera(shape, setup["origins"], null.centroid,
+                                           setup["axis"], half, tol)
+        seen = per_cam.any(axis=0)
         if not seen.any():
             continue
         y_shape, kept = _kept_view(null, seen)
         kept_area = float(y_shape.area / shape.area)
         if best is None or abs(kept_area - target) < abs(best[0] - target):
-            best = (kept_area, setup, seen, y_shape, kept)
+            best = (kept_area, setup, per_cam, y_shape, kept, seen)
         if abs(kept_area - target) <= RETRY_TOLERANCE:
             break
     if best is None:
         raise ValueError(f"{null.null_id}: view {k} sees no face")
-    kept_area, setup, seen, y_shape, kept = best
+    kept_area, setup, per_cam, y_shape, kept, seen = best
     y_to_x, x_to_y = subset_maps(kept, shape.n_vertices)
     params = {
-        "cameras": n_cams, "spacing_deg": spacing, "resolution": res,
+        "cameras": n_cams, "spacing_deg": spacing, "visibility": "per-face ray cast",
+        "occlusion_tolerance": float(tol),
+        "camera_origins": [[float(c) for c in o] for o in setup["origins"]],
         "radius": float(setup["radius"]), "half_width": float(half),
         "axis": [float(x) for x in setup["axis"]], "tilt_deg": setup["tilt_deg"],
         "tilt_azimuth_rad": setup["tilt_azimuth"], "phase_deg": setup["phase_deg"],
         "grazing_deg": GRAZING_DEG, "target_kept_area": target, "draws": draws,
     }
     qa = {"kept_area_fraction": kept_area,
+          "kept_vertex_fraction": float(y_shape.n_vertices / shape.n_vertices),
           "seen_area_fraction": float(shape.face_areas[seen].sum() / shape.area)}
     return TransformResult(y_shape, y_to_x, x_to_y, params, {}, qa)
+
+
+
+def vertices_seen_by_every_camera(shape: Shape, origins: list[np.ndarray], centre: np.ndarray,
+                                  up: np.ndarray, half_width: float,
+                                  tolerance: float) -> npt.NDArray[np.bool_]:
+    """(V,) bool: vertex in every camera's image, unoccluded, area-weighted normal within 80°.
+
+    A per-vertex test, independent of the per-face test the transform keeps faces by; the
+    QA uses it to find holes inside the surface every camera sees.
+    """
+    from evaluation.transforms.common import vertex_normals
+
+    v = shape.vertices
+    n = vertex_normals(shape)
+    cos_min = np.cos(np.radians(GRAZING_DEG))
+    ok = np.ones(shape.n_vertices, dtype=bool)
+    for o in origins:
+        w = o - v
+        w /= np.linalg.norm(w, axis=1, keepdims=True)
+        dot = np.einsum("ij,ij->i", n, w)
+        cand = ok & (np.abs(dot) >= cos_min) \
+            & in_frustum(o, centre, up, half_width, v)
+        idx = np.flatnonzero(cand)
+        ok[:] = False
+        ok[idx] = unoccluded(shape, o, v[idx], tolerance)
+    return ok

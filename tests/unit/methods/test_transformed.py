@@ -33,11 +33,10 @@ def transformed(null: NullContext) -> dict[str, tuple[Shape, np.ndarray]]:
     for cls, strength in (("rasterize", 5), ("sampling", 1), ("holes", 3)):
         r = transforms.get(cls)(null, strength, np.random.default_rng(11))
         out[cls] = (r.shape, r.y_to_x)
-    # view at strength 3 (two opposite cameras) through the transform's own steps, at a
-    # 128-pixel image instead of >= 1024 (the full transform ray-casts for ~20 s)
+    # view at strength 3 (two opposite cameras) through the transform's own steps
     setup = view.camera_setup(null, 2, 180.0, np.random.default_rng(11))
     seen = view.visible_faces(null.shape, setup["origins"], null.centroid, setup["axis"],
-                              view.HALF_WIDTH_OVER_DIAG * null.bbox_diag, 128)
+                              view.HALF_WIDTH_OVER_DIAG * null.bbox_diag)
     y, kept = view._kept_view(null, seen)
     y_to_x, _ = subset_maps(kept, null.shape.n_vertices)
     out["view"] = (y, y_to_x)

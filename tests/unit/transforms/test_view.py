@@ -67,9 +67,70 @@ def test_deterministic(human: NullContext, human_views) -> None:
     assert other.params["phase_deg"] != human_views[5].params["phase_deg"]
 
 
-def test_resolution_clamp(human: NullContext) -> None:
-    # 2.4 bbox_diag / h = 2.4 * 239.7 / 0.739 = 779 -> clamped up to 1024
-    assert view.resolution(human) == 1024
+def _sphere(subdiv: int = 4, r: float = 10.0) -> NullContext:
+    ico = trimesh.creation.icosphere(subdivisions=subdiv, radius=r)
+    return NullContext(Shape(np.asarray(ico.vertices), np.asarray(ico.faces)), "s.null.0")
+
+
+def test_tiny_faces_are_kept_when_visible() -> None:
+    # refine one patch of a sphere facing the camera into faces far below any pixel size:
+    # per-face ray casts keep them all (an image of >= 1024 rays would miss most)
+    null = _sphere(3)
+    x = null.shape
+    origin = np.array([0.0, 0.0, 1000.0])
+    cen = x.vertices[x.faces].mean(axis=1)
+    patch = np.flatnonzero(cen[:, 2] > 9.5)
+    tri = trimesh.Trimesh(x.vertices, x.faces, process=False)
+    sub = trimesh.Trimesh(*trimesh.remesh.subdivide(tri.vertices, tri.faces, patch), process=False)
+    for _ in range(4):  # 4 more levels inside the patch only
+        c = sub.triangles_center
+        sub = trimesh.Trimesh(*trimesh.remesh.subdivide(sub.vertices, sub.faces,
+                                                        np.flatnonzero(c[:, 2] > 9.5)),
+                              process=False)
+    shape = Shape(np.asarray(sub.vertices, dtype=np.float64), np.asarray(sub.faces))
+    seen = view.visible_faces(shape, [origin], np.zeros(3), np.array([0.0, 1.0, 0.0]), 12.0)
+    c = shape.vertices[shape.faces].mean(axis=1)
+    fine = c[:, 2] > 9.5
+    assert fine.sum() > 5000
+    assert seen[fine].all()
+    assert not seen[c[:, 2] < -1.0].any()  # the far side is occluded
+
+
+def test_occluded_face_is_removed() -> None:
+    # a small plate in front of a big one hides the part of the big plate behind it
+    big = trimesh.creation.box(extents=(20.0, 20.0, 1.0))
+    small = trimesh.creation.box(extents=(4.0, 4.0, 1.0))
+    small.apply_translation((0.0, 0.0, 5.0))
+    both = trimesh.util.concatenate([big, small])
+    shape = Shape(np.asarray(both.vertices, dtype=np.float64), np.asarray(both.faces))
+    origin = np.array([0.0, 0.0, 500.0])
+    targets = np.array([[0.0, 0.0, 0.5], [8.0, 8.0, 0.5], [0.0, 0.0, 5.5]])
+    ok = view.unoccluded(shape, origin, targets, 1e-3)
+    assert ok.tolist() == [False, True, True]
+
+
+def test_qa_flags_a_hole_every_camera_sees() -> None:
+    from evaluation.transforms import qa
+    from evaluation.transforms.common import subset_keep, subset_maps
+
+    null = _sphere(4)
+    res = view.transform(null, 5, np.random.default_rng(3))
+    q = qa.check(null, "view", 5, res, "s.view.5")
+    assert q["interior_holes"] == 0
+    assert abs(q["kept_vertex_fraction"] - q["seen_vertex_fraction"]) <= 0.1
+    # punch out the kept vertex nearest the camera: a hole no occlusion explains
+    o = np.asarray(res.params["camera_origins"][0])
+    kept = res.y_to_x
+    drop = kept[np.argmin(np.linalg.norm(null.shape.vertices[kept] - o, axis=1))]
+    mask = np.zeros(null.shape.n_vertices, dtype=bool)
+    mask[kept] = True
+    mask[drop] = False
+    y, kept2 = subset_keep(null.shape, mask)
+    y2x, x2y = subset_maps(kept2, null.shape.n_vertices)
+    bad = view.TransformResult(y, y2x, x2y, res.params, {}, {
+        "kept_area_fraction": y.area / null.area})
+    with pytest.raises(qa.QAError, match="every camera sees"):
+        qa.check(null, "view", 5, bad, "s.view.5")
 
 
 def test_single_camera_on_sphere_matches_geometry() -> None:
@@ -96,3 +157,22 @@ def test_single_camera_on_sphere_matches_geometry() -> None:
 def test_invalid_strength(human: NullContext) -> None:
     with pytest.raises(ValueError, match="strength"):
         view.transform(human, 0, np.random.default_rng(0))
+
+
+@pytest.mark.tosca
+def test_michael0_view_keeps_fine_detail() -> None:
+    from evaluation.io.meshes import load_mesh
+    from evaluation.transforms import qa
+    from evaluation.transforms.common import boundary_loop_count
+
+    from .conftest import TOSCA
+
+    x = load_mesh(TOSCA / "michael0.off")
+    null = NullContext(x, "michael.null.0")
+    for k in (1, 2):
+        r = view.transform(null, k, shape_rng(seed_entropy(0, "view", k, null.null_id, 0)))
+        q = qa.check(null, "view", k, r, f"michael.view.{k}")
+        # the old image sampling kept 0.51 of the vertices for 0.92 of the area at view 1
+        assert q["vertex_area_gap"] <= 0.1, q
+        assert q["interior_holes"] == 0
+        assert boundary_loop_count(r.shape.faces) - boundary_loop_count(x.faces) < 80
