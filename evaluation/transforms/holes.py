@@ -15,7 +15,7 @@ from evaluation.transforms.common import (
 )
 
 #: Hole radius r_H / L; one hole nominally removes pi r_H^2 = 1.54 % of A.
-RADIUS_OVER_L = 0.07
+RADIUS_OVER_L = 0.10
 #: Centres are at least this many r_H apart (geodesically).
 MIN_SEPARATION = 4.0
 #: Accepted removed area, as a multiple of the nominal pi r_H^2.
