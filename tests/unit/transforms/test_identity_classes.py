@@ -49,12 +49,41 @@ def test_affine_is_volume_preserving_with_bounded_anisotropy(star_null: NullCont
 
 
 def test_noise_sigma_grows_with_sqrt_k(star_null: NullContext):
+    x = star_null.shape
+    ell = noise.local_resolution(x)
+    # mean incident edge length, checked at one vertex by hand
+    nb = np.unique(x.faces[(x.faces == 0).any(axis=1)])
+    nb = nb[nb != 0]
+    assert ell[0] == pytest.approx(np.linalg.norm(x.vertices[nb] - x.vertices[0], axis=1).mean())
     sig = [noise.sigma_of(star_null, k) for k in range(1, 6)]
-    np.testing.assert_allclose(sig, 0.0015 * star_null.L * np.sqrt(np.arange(1, 6)), rtol=1e-14)
+    for k in range(1, 6):
+        np.testing.assert_allclose(sig[k - 1], 0.1 * np.sqrt(k) * ell, rtol=1e-14)
     res = noise.transform(star_null, 3, np.random.default_rng(7))
     d = res.shape.vertices - star_null.shape.vertices
-    # per-coordinate std of 30k N(0, sigma^2) draws: within 2 % (about 4 standard errors)
-    np.testing.assert_allclose(d.std(), sig[2], rtol=0.02)
+    # the displacement divided by its own sigma is N(0, 1) per coordinate: std within 2 %
+    np.testing.assert_allclose((d / sig[2][:, None]).std(), 1.0, rtol=0.02)
+    assert res.params["sigma_median"] == pytest.approx(float(np.median(sig[2])))
+
+
+def test_noise_follows_the_local_resolution():
+    # a grid whose left part has 4x finer x spacing gets proportionally smaller noise
+    from evaluation.transforms.base import NullContext as Ctx
+    from evaluation.types import Shape
+
+    xs = np.concatenate([np.linspace(0.0, 1.0, 41), np.linspace(1.0, 5.0, 41)[1:]])
+    gx, gy = np.meshgrid(xs, np.arange(17) * 0.025, indexing="ij")
+    v = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    nx, ny = gx.shape
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    null = Ctx(Shape(v, f), "grid.null.0")
+    ell = noise.local_resolution(null.shape)
+    left, right = gx.ravel() < 0.8, gx.ravel() > 1.5
+    assert np.median(ell[right]) > 1.5 * np.median(ell[left])
+    s = noise.sigma_of(null, 5)
+    assert np.median(s[right]) / np.median(s[left]) == pytest.approx(
+        np.median(ell[right]) / np.median(ell[left]))
 
 
 def test_shotnoise_spikes(star_null: NullContext):
