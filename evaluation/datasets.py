@@ -27,7 +27,7 @@ from evaluation.transforms.base import CLASS_INDEX, NullContext, TransformResult
 from evaluation.types import Shape, make_correspondence
 
 #: Version of the generator recorded in every manifest (bump with any recipe change).
-GENERATOR_VERSION = "featbench-transforms-1"
+GENERATOR_VERSION = "featbench-transforms-2"
 BUILTIN_SOURCE = "builtin:human-v1"
 VERTEX_ORDERS = ("shuffled", "preserved")
 #: npz keys holding one row per Y vertex (permuted by the shuffle).
