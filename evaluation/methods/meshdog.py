@@ -19,14 +19,16 @@ Independent implementation from the paper (no reference code used), label
    remainder), the largest |DoG| first in each level.  A vertex that is an extremum at
    several levels keeps its largest-|DoG| level (so points are distinct).
 
-DoG_k is the raw difference F_k - F_{k-1}, as the spec says (``dog_norm="none"``).  Known
-property, measured on michael0: the first level of an octave applies two (four) W steps
-against one (two) below it, so its |DoG| dominates and all 400 extrema fall on levels 7 and
-13 (286 and 114); the scales s_k therefore take two values only.  The detector still works
-(TOSCA michael: kappa 97.5 / 90.0 / 100 % on isometry / noise / scaling, docs/baselines.md).
-``dog_norm="steps"`` multiplies DoG_k by n_k / (n_k - n_{k-1}) (t dF/dt, SIFT's implicit
-normalisation) and spreads the points over levels 2-17 (kappa 96.3 / 98.8 / 100); it is not
-the registered configuration.
+Scale normalisation (registered ``meshdog-mean``/``meshdog-gauss``, ``dog_norm="steps"``):
+DoG_k n_k / (n_k - n_{k-1}).  F_k is the diffusion of f to time t_k proportional to n_k, so
+DoG_k ~ (t_k - t_{k-1}) dF/dt and the factor turns it into t dF/dt, the scale-normalised
+derivative SIFT's constant-ratio DoG gives implicitly (the paper's levels are not a constant
+ratio apart: the first level of an octave applies twice the steps of the one below).  The
+raw difference of the spec (``dog_norm="none"``, registered as ``meshdog-mean-raw`` /
+``meshdog-gauss-raw``) lets those first levels dominate: on michael0 all 400 extrema fall on
+levels 7 and 13 (286 and 114), so the scales s_k take two values and MeshHOG and the
+scale-adaptive spin images run on two coarse supports.  Normalised, the points spread over
+levels 2-17.
 
 The corner (Hessian) test of the paper is off, as in the spec; NaN/inf curvature values
 (degenerate neighbourhoods) become 0 and are counted.

@@ -88,11 +88,16 @@ def _cfg(name: str, **params: Any) -> MethodConfig:
 
 
 RE = "re-implementation"
-# dog_norm "none": the spec's raw DoG_k = F_k - F_{k-1} (see meshdog.py for "steps")
+# dog_norm "steps": the scale-normalised DoG_k n_k / (n_k - n_{k-1}) (meshdog.py); the
+# spec's raw DoG_k = F_k - F_{k-1} stays registered as the "-raw" variants
 _MESHDOG_MEAN = ("meshdog.MeshDoG", _cfg("meshdog-mean", function="mean", n=400,
-                                         dog_norm="none"))
+                                         dog_norm="steps"))
 _MESHDOG_GAUSS = ("meshdog.MeshDoG", _cfg("meshdog-gauss", function="gauss", n=400,
-                                          dog_norm="none"))
+                                          dog_norm="steps"))
+_MESHDOG_MEAN_RAW = ("meshdog.MeshDoG", _cfg("meshdog-mean-raw", function="mean", n=400,
+                                             dog_norm="none"))
+_MESHDOG_GAUSS_RAW = ("meshdog.MeshDoG", _cfg("meshdog-gauss-raw", function="gauss", n=400,
+                                              dog_norm="none"))
 # t tuned on michael0 to 8-15 null regions (spec §2.4), with the windowed stability rule
 # (docs/baselines.md): vw-hks keeps the spec's 512 u^2 (12 regions); ew-hks gave 17 at
 # 512 and 2048 u^2 and 14 at 8192 u^2, which is frozen
@@ -124,6 +129,12 @@ def _entries() -> dict[str, Entry]:
                _MESHDOG_MEAN),
         _point("meshdog-gauss", "Mesh-DoG on Gaussian curvature, 400 points", "meshdog",
                _MESHDOG_GAUSS),
+        Entry("meshdog-mean-raw", "point-detection", 2,
+              "Mesh-DoG on mean curvature, raw DoG (no scale normalisation), 400 points",
+              CITE["meshdog"], RE, detector=_MESHDOG_MEAN_RAW),
+        Entry("meshdog-gauss-raw", "point-detection", 2,
+              "Mesh-DoG on Gaussian curvature, raw DoG (no scale normalisation), 400 points",
+              CITE["meshdog"], RE, detector=_MESHDOG_GAUSS_RAW),
         Entry("shape-mser-vw-hks", "region-detection", 1,
               "Shape-MSER, vertex-weighted log HKS at t = 512 u^2", CITE["mser"], RE,
               detector=_MSER_VW),

@@ -187,3 +187,20 @@ def test_random_n_can_draw_vertex_uniformly() -> None:
     idx = np.concatenate([det.detect(shape, np.random.default_rng(s)).idx for s in range(10)])
     # vertex-uniform: sqrt(1/2) = 71 % of the vertices lie left of x = 20
     assert abs((shape.vertices[idx, 0] < 20.0).mean() - np.sqrt(0.5)) < 0.06
+
+
+def test_meshdog_scale_normalised_is_registered_and_spreads_levels(sphere: Shape) -> None:
+    assert registry.get("meshdog-mean").detector[1]["dog_norm"] == "steps"
+    assert registry.get("meshdog-gauss").detector[1]["dog_norm"] == "steps"
+    assert registry.get("meshdog-mean-raw").detector[1]["dog_norm"] == "none"
+    assert registry.get("mesh-hog").detector[1]["dog_norm"] == "steps"  # descriptors follow
+    norm, raw = detect("meshdog-mean", sphere), detect("meshdog-mean-raw", sphere)
+    # raw DoG: the first level of an octave applies 2x the steps of the one below and wins
+    assert len(np.unique(norm.level)) > len(np.unique(raw.level))
+    md = cache.mesh_data(sphere)
+    from evaluation.methods.meshdog import scale_space
+
+    ss = scale_space(md, "mean")
+    d_raw, d_norm = ss.dog("none"), ss.dog("steps")
+    ratio = (ss.steps[1:] / np.diff(ss.steps))
+    np.testing.assert_allclose(d_norm, d_raw * ratio[:, None])
