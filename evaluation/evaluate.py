@@ -453,7 +453,8 @@ def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | N
         def record(entry: ShapeEntry, g: np.ndarray = g) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = dense_distance(bundle.descriptors[entry.id], g, corr,
-                                 benchmark=man.name, shape_id=entry.id)
+                                 benchmark=man.name, shape_id=entry.id,
+                                 side=parse_protocol_id(PROTOCOL)["dense"])
             return {**_shape_info(entry), **rec}
 
         per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,

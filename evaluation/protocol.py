@@ -18,6 +18,9 @@ DEFAULT_OPTIONS: dict[str, str] = {
     "roc": "macro",
     "mu": "exact|mc1e6",
     "geo": "mmp",
+    # dense description headline: "null" averages over the null vertices with a
+    # correspondence (SHREC'11 normalises over the null's features), "Y" over Y's
+    "dense": "null",
 }
 
 

@@ -1,7 +1,15 @@
 """Dense descriptor score (protocol.md section 5).
 
-    D(Y) = (1/|V_c(Y)|) sum_{y in V_c(Y)} ||f(y) - g(c(y))|| / mu
-    mu   = mean over (y, x) in V_c(Y) x V_X, x != c(y), of ||f(y) - g(x)||
+    D_Y(Y)    = (1/|V_c(Y)|) sum_{y in V_c(Y)} ||f(y) - g(c(y))|| / mu
+    D_null(Y) = (1/|C|) sum_{x in C} ||f(x_to_y[x]) - g(x)|| / mu,  C = {x : x_to_y[x] >= 0}
+    mu        = mean over (y, x) in V_c(Y) x V_X, x != c(y), of ||f(y) - g(x)||
+
+Both averages are in every record (``mean_distance_y``, ``mean_distance_null``); the
+protocol option ``dense`` (:data:`evaluation.protocol.DEFAULT_OPTIONS`) says which one is
+``mean_distance``, the headline.  The null side normalises over the null's vertices, as
+SHREC'11 normalises over the null's features: on sampling every dropped null vertex is
+scored against the descriptor of the survivor it maps to, where the Y side scores the
+survivors only (optimistic: a decimated shape keeps 1-20 % of the vertices).
 
 ``mu`` is exact (dense float64 blocks, :mod:`evaluation.metrics.distances`) while
 ``|V_c(Y)| |V_X| <= 1e8``; otherwise (flag MU_SAMPLED) it is the mean of M = 1e6 pairs drawn
@@ -82,10 +90,13 @@ def _exact_mu(pd: PairDistances, targets: npt.NDArray[np.int64]) -> tuple[float,
     return math.fsum(sums), n_fv * n_gv - int(both.sum()), top
 
 
+SIDES = ("null", "Y")
+
+
 def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
                    benchmark: str = "", shape_id: str = "",
                    exact_limit: int = EXACT_PAIR_LIMIT,
-                   n_samples: int = MU_SAMPLES) -> dict[str, Any]:
+                   n_samples: int = MU_SAMPLES, side: str = "null") -> dict[str, Any]:
     """Per-shape dense descriptor record.
 
     Parameters
@@ -101,16 +112,21 @@ def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
         Largest ``|V_c(Y)| |V_X|`` scored with the exact mu.
     n_samples : int
         M of the sampled mu.
+    side : {"null", "Y"}
+        Which average is ``mean_distance`` (and gives the bootstrap units).
 
     Returns
     -------
     dict
-        ``mean_distance`` (D), ``mu``, ``mu_se`` and ``mean_distance_se`` (sampled mu only,
+        ``mean_distance`` (D of ``side``), ``mean_distance_y``, ``mean_distance_null``,
+        ``dense_side``, ``n_null_with_gt``, ``mu``, ``mu_se`` and ``mean_distance_se`` (sampled mu only,
         else 0), ``n_vertices``, ``n_with_gt``, ``n_invalid``, ``n_invalid_null``,
         ``n_mu_pairs`` and ``flags``; when D is defined, ``_units`` (the
         :func:`~evaluation.statistics.unit_summary` of the vertices' normalised distances,
         for the bootstrap; removed by ``evaluate()`` before storing).
     """
+    if side not in SIDES:
+        raise ValueError(f"side must be one of {SIDES}, got {side!r}")
     f = np.asarray(f)
     g = np.asarray(g)
     if f.ndim != 2 or f.shape[0] != corr.n_y:
@@ -120,9 +136,11 @@ def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
     vc = np.flatnonzero(corr.has_gt)
     targets = corr.y_to_x[vc]
     nan = float("nan")
-    rec: dict[str, Any] = {"n_vertices": corr.n_y, "n_with_gt": int(len(vc)), "flags": []}
+    xc = np.flatnonzero(corr.x_to_y >= 0)
+    rec: dict[str, Any] = {"n_vertices": corr.n_y, "n_with_gt": int(len(vc)),
+                           "n_null_with_gt": int(len(xc)), "dense_side": side, "flags": []}
     if not len(vc):
-        rec.update(mean_distance=nan, mu=nan, mu_se=nan, mean_distance_se=nan, n_invalid=0,
+        rec.update(mean_distance=nan, mean_distance_y=nan, mean_distance_null=nan, mu=nan, mu_se=nan, mean_distance_se=nan, n_invalid=0,
                    n_invalid_null=0, n_mu_pairs=0)
         rec["flags"].append(NO_CORR)
         return rec
@@ -145,16 +163,29 @@ def dense_distance(f: npt.ArrayLike, g: npt.ArrayLike, corr: Correspondence, *,
     fin_corr = e_corr[np.isfinite(e_corr)]
     if len(fin_corr):
         top = max(top, float(fin_corr.max()))
+    # the null side: every null vertex with a correspondence, against its Y vertex's row
+    pdn = PairDistances(f[corr.x_to_y[xc]], g) if len(xc) else None
+    e_null = (pdn.pairs(np.arange(len(xc)), xc) / pdn.scale * pd.scale if pdn is not None
+              else np.zeros(0))
+    fin_null = e_null[np.isfinite(e_null)]
+    if len(fin_null):
+        top = max(top, float(fin_null.max()))
     mu = total / count if count else nan
     if mu > 0:
-        mean_d = float(np.where(np.isfinite(e_corr), e_corr, top).mean() / mu)
+        u_y = np.where(np.isfinite(e_corr), e_corr, top) / mu
+        u_null = np.where(np.isfinite(e_null), e_null, top) / mu
+        d_y = float(u_y.mean())
+        d_null = float(u_null.mean()) if len(u_null) else nan
+        units = u_null if side == "null" else u_y
+        mean_d = d_null if side == "null" else d_y
         # bootstrap units (protocol section 7): the vertices, mu fixed; popped by evaluate()
-        rec["_units"] = unit_summary(np.where(np.isfinite(e_corr), e_corr, top) / mu)
+        if len(units):
+            rec["_units"] = unit_summary(units)
         se_d = mean_d * se / mu
     else:
-        mean_d = se_d = nan
+        mean_d = se_d = d_y = d_null = nan
         rec["flags"].append(MU_ZERO)
-    rec.update(mean_distance=mean_d, mu=mu / pd.scale, mu_se=se / pd.scale,
+    rec.update(mean_distance=mean_d, mean_distance_y=d_y, mean_distance_null=d_null, mu=mu / pd.scale, mu_se=se / pd.scale,
                mean_distance_se=se_d, n_invalid=int(np.count_nonzero(~pd.f_valid)),
                n_invalid_null=int(np.count_nonzero(~pd.g_valid)), n_mu_pairs=int(count))
     return rec

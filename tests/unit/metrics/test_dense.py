@@ -124,3 +124,28 @@ def test_invalid_rows_and_constant(null) -> None:
     const = dense_distance(np.ones((null.n_vertices, 2)), np.ones((null.n_vertices, 2)), ident)
     assert const["mu"] == 0.0 and math.isnan(const["mean_distance"])
     assert "MU_ZERO" in const["flags"]
+
+
+def test_null_side_scores_dropped_vertices(null, rng) -> None:
+    """Down-sampling: the Y side scores survivors only, the null side every null vertex."""
+    p = null.vertices
+    n = null.n_vertices
+    surv = np.sort(rng.choice(n, size=n // 5, replace=False))
+    y_to_x = surv.astype(np.int64)
+    # each dropped vertex maps to the nearest survivor (Euclidean is enough here)
+    d = np.linalg.norm(p[:, None, :] - p[surv][None, :, :], axis=2)
+    x_to_y = np.argmin(d, axis=1).astype(np.int64)
+    x_to_y[surv] = np.arange(len(surv))
+    corr = make_correspondence(y_to_x, x_to_y)
+    f = p[surv]  # position descriptor: exact at survivors
+    rec_null = dense_distance(f, p, corr)
+    rec_y = dense_distance(f, p, corr, side="Y")
+    assert rec_y["mean_distance"] == 0.0
+    assert rec_null["mean_distance_y"] == 0.0 and rec_null["dense_side"] == "null"
+    mu = brute_mu(f, p, y_to_x)
+    brute = float(np.linalg.norm(f[x_to_y] - p, axis=1).mean()) / mu
+    assert rec_null["mean_distance"] == pytest.approx(brute, rel=1e-12)
+    assert rec_null["mean_distance_null"] == rec_y["mean_distance_null"] > 0.0
+    assert rec_null["n_null_with_gt"] == n and rec_null["n_with_gt"] == len(surv)
+    with pytest.raises(ValueError, match="side"):
+        dense_distance(f, p, corr, side="X")
