@@ -39,6 +39,8 @@ SUITE: dict[str, tuple[str, list[str], list[str]]] = {
                   ["--benchmark", str(TOSCA_BENCH), "--work", str(OUT / "baselines")],
                   ["--benchmark", str(TOSCA_BENCH), "--work", str(OUT / "baselines"),
                    "--methods", "fps-400"]),
+    "paper_classes": ("bench_paper_classes.py", [],
+                      ["--fast-only", "--methods", "harris3d-ring1,meshdog-mean", "--no-docs"]),
     "validate_dense": ("bench_validate_dense.py", [], ["--gb", "0.25"]),
     "api": ("bench_api.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),
     "upload": ("bench_upload.py", ["--json", "{json}"], ["--quick", "--json", "{json}"]),

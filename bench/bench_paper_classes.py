@@ -1,0 +1,301 @@
+"""Every tier-1 baseline on the 11-class TOSCA michael benchmark, class by class against SHREC'11.
+
+Builds the benchmark (michael0 + poses michael1..5, the 11 SHREC'11 classes, seed 0) under
+``--out`` unless one with this generator and protocol is there, runs each method through
+``featbench baseline`` and scores it with ``featbench evaluate`` (both cached on disk under
+``--out``, so a rerun only does what is missing), then writes the per-class tables: our value
+next to the paper's same-class row (``../shared/data/shrec11/paper-tables.json``, read from
+the shared data folder, never copied), the absolute difference, and the Spearman correlation
+of the class ranking per method.  The tables replace the block between the two markers in
+``--docs`` (``docs/baselines.md``); methods without a stored result are listed as not run.
+
+    nice .venv/bin/python bench/bench_paper_classes.py                    # run all, write docs
+    nice .venv/bin/python bench/bench_paper_classes.py --methods harris3d-ring1,meshdog-mean
+    .venv/bin/python bench/bench_paper_classes.py --report-only           # tables from cache
+
+Point detectors and point descriptors need no eigenpairs (minutes); the spectral methods
+(``hks``, ``si-hks``, the Shape-MSERs, ``region-si-hks``) first solve 56 eigenproblems
+(tens of minutes on a busy 2-core machine; cached under ``--out``/cache afterwards).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT))
+
+PAPER_TABLES = ROOT.parent / "shared" / "data" / "shrec11" / "paper-tables.json"
+TOSCA = ROOT.parent / "shared" / "data" / "tosca"
+OUT = ROOT / "bench" / "out" / "paper-classes"
+BEGIN, END = "<!-- paper-classes:begin -->", "<!-- paper-classes:end -->"
+
+#: Run order: point detectors first (cheap), then point descriptors, then spectral methods.
+FAST = ["harris3d-ring1", "meshdog-mean", "meshdog-gauss", "harris3d-ring2", "harris3d-adaptive",
+        "meshdog-mean-raw", "mesh-hog", "si-spin-image", "spin-image", "mesh-hog-gauss",
+        "random-400", "fps-400"]
+SLOW = ["hks", "shape-mser-vw-hks", "shape-mser-ew-hks", "si-hks", "region-si-hks"]
+
+#: Our method -> (paper table label, caption start, note); the label alone is ambiguous
+#: (Mesh-DoG's detection and description tables share one).
+PAPER: dict[str, tuple[str, str, str]] = {
+    "harris3d-ring1": ("tab:sipiran_ivan_Harris3DRings1", "Repeatability", ""),
+    "harris3d-ring2": ("tab:sipiran_ivan_Harris3DRings2", "Repeatability", ""),
+    "harris3d-adaptive": ("tab:sipiran_ivan_Harris3DAdaptive", "Repeatability", ""),
+    "meshdog-mean": ("tab:Zaharescu_corr-det1-feat1-pt400", "Repeatability", ""),
+    "meshdog-gauss": ("tab:Zaharescu_corr-det2-feat2-pt400", "Repeatability", ""),
+    "meshdog-mean-raw": ("tab:Zaharescu_corr-det1-feat1-pt400", "Repeatability",
+                         "variant (raw DoG) against the same paper row"),
+    "shape-mser-vw-hks": ("tab:shapemser_rep_vw", "Repeatability", ""),
+    "shape-mser-ew-hks": ("tab:shapemser_rep_ew1_hks", "Repeatability", ""),
+    "mesh-hog": ("tab:Zaharescu_corr-det1-feat1-pt400.desc", "Quality", ""),
+    "mesh-hog-gauss": ("tab:Zaharescu_corr-det2-feat2-pt400", "Quality", ""),
+    "si-spin-image": ("tab:keller_spin", "Quality",
+                      "detector differs: ours runs on meshdog-mean points, the paper's on "
+                      "Mesh-Scale DoG (1) points (3,616 per shape)"),
+}
+NO_COUNTERPART = {
+    "hks": "no counterpart in the paper (no dense HKS entry)",
+    "si-hks": "no counterpart in the paper (no dense SI-HKS entry)",
+    "spin-image": "no counterpart in the paper (it has scale-invariant spin images only)",
+    "region-si-hks": "no counterpart in the paper (no region descriptor entry)",
+    "random-400": "chance level, no counterpart in the paper",
+    "fps-400": "sampling baseline, no counterpart in the paper",
+}
+CLASSES = ["isometry", "rasterize", "sampling", "holes", "microholes", "scaling", "affine",
+           "noise", "shotnoise", "partial", "view"]
+PAPER_ROW = {"isometry": "Isometry", "rasterize": "Rasterization", "sampling": "Sampling",
+             "holes": "Holes", "microholes": "Micro holes", "scaling": "Scaling",
+             "affine": "Affine", "noise": "Noise", "shotnoise": "Shot Noise",
+             "partial": "Partial", "view": "View"}
+
+
+def paper_rows(name: str) -> dict[str, list[float | None]] | None:
+    """The paper's cumulative rows (strength 1, <=2, ..., <=5) for ``name``, or None."""
+    if name not in PAPER:
+        return None
+    label, head, _ = PAPER[name]
+    tables = json.loads(PAPER_TABLES.read_text())["tables"]
+    for t in tables:
+        if t["label"] == label and t["caption"].startswith(head):
+            return t["rows"]
+    raise KeyError(f"{PAPER_TABLES}: no table {label!r} starting {head!r}")
+
+
+def ensure_benchmark(out: Path) -> Path:
+    """The 11-class michael benchmark under ``out``; rebuilt if its generator or protocol differ."""
+    from evaluation.datasets import GENERATOR_VERSION, build
+    from evaluation.protocol import PROTOCOL
+
+    bench = out / "michael"
+    man = bench / "benchmark.json"
+    if man.exists():
+        m = json.loads(man.read_text())
+        if m.get("generator_version") == GENERATOR_VERSION and m.get("protocol") == PROTOCOL:
+            return bench
+        print(f"rebuilding {bench}: generator {m.get('generator_version')} / protocol "
+              f"{m.get('protocol')} differ", file=sys.stderr)
+        shutil.rmtree(bench)
+        shutil.rmtree(out / "work", ignore_errors=True)
+    t = time.perf_counter()
+    build(bench, null=TOSCA / "michael0.off",
+          poses=[TOSCA / f"michael{i}.off" for i in range(1, 6)], name="michael",
+          previews=False)
+    print(f"built {bench} in {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    return bench
+
+
+def value_key(track: str) -> str:
+    return "repeatability" if track in ("point-detection", "region-detection") else \
+        "mean_distance"
+
+
+def per_class(result: dict[str, Any], key: str, scale: float) -> dict[str, list[float]]:
+    """class -> per-strength means (strengths 1..5) of ``key`` over shapes, times ``scale``."""
+    out: dict[str, list[float]] = {}
+    for c in CLASSES:
+        vals = []
+        for k in range(1, 6):
+            v = [r[key] for r in result["per_shape"] if r["class"] == c and r["strength"] == k
+                 and r.get(key) is not None and not math.isnan(r[key])]
+            vals.append(scale * sum(v) / len(v) if v else float("nan"))
+        out[c] = vals
+    return out
+
+
+def cumulative(vals: list[float]) -> list[float]:
+    """Mean over strengths 1..k, k = 1..5 (the paper's columns 1, <=2, ..., <=5)."""
+    return [sum(vals[:k]) / k for k in range(1, 6)]
+
+
+def spearman(a: list[float], b: list[float]) -> float:
+    from scipy.stats import spearmanr
+
+    pairs = [(x, y) for x, y in zip(a, b, strict=True)
+             if x is not None and y is not None and not math.isnan(x) and not math.isnan(y)]
+    if len(pairs) < 3:
+        return float("nan")
+    return float(spearmanr([p[0] for p in pairs], [p[1] for p in pairs]).statistic)
+
+
+def summarise(name: str, work: Path) -> dict[str, Any] | None:
+    res = work / f"{name}.result.json"
+    if not res.exists():
+        return None
+    result = json.loads(res.read_text())
+    track = result["track"]
+    key = value_key(track)
+    scale = 100.0 if key == "repeatability" else 1.0
+    ours = {c: cumulative(v) for c, v in per_class(result, key, scale).items()}
+    extra = None
+    if track == "dense-description":
+        extra = {c: cumulative(v) for c, v in per_class(result, "mean_distance_y", 1.0).items()}
+    paper = paper_rows(name)
+    rec: dict[str, Any] = {"name": name, "track": track, "key": key, "ours": ours,
+                           "ours_y_side": extra, "paper": None}
+    run = work / f"{name}.run.json"
+    if run.exists():
+        r = json.loads(run.read_text())
+        rec["n_mean"] = sum(r["n_features"].values()) / max(1, len(r["n_features"]))
+        rec["sec_per_shape"] = sum(r["seconds"].values()) / max(1, len(r["seconds"]))
+    if paper is not None:
+        rec["paper"] = {c: paper[PAPER_ROW[c]] for c in CLASSES}
+        for col, idx in (("s1", 0), ("le5", 4)):
+            rec[f"spearman_{col}"] = spearman([ours[c][idx] for c in CLASSES],
+                                              [paper[PAPER_ROW[c]][idx] for c in CLASSES])
+        diffs = [abs(ours[c][4] - paper[PAPER_ROW[c]][4]) for c in CLASSES
+                 if paper[PAPER_ROW[c]][4] is not None and not math.isnan(ours[c][4])]
+        rec["mean_abs_diff_le5"] = sum(diffs) / len(diffs) if diffs else float("nan")
+    rec["classes_measured"] = sum(1 for c in CLASSES if not math.isnan(ours[c][4]))
+    return rec
+
+
+def _f(x: float | None, digits: int) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def method_table(rec: dict[str, Any]) -> list[str]:
+    det = rec["key"] == "repeatability"
+    d = 1 if det else 2
+    unit = "repeatability %" if det else "mean normalised distance"
+    note = PAPER.get(rec["name"], ("", "", ""))[2] or NO_COUNTERPART.get(rec["name"], "")
+    head = f"#### `{rec['name']}` ({rec['track']}, {unit}"
+    if "n_mean" in rec:
+        head += f", {rec['n_mean']:.0f} features per shape"
+    head += ")"
+    lines = [head, ""]
+    if note:
+        lines += [f"*{note[0].upper() + note[1:]}.*", ""]
+    paper = rec["paper"]
+    if rec["ours_y_side"] is not None:
+        lines += ["| class | null side (headline) 1 / ≤5 | Y side 1 / ≤5 |", "|---|---|---|"]
+        for c in CLASSES:
+            o, y = rec["ours"][c], rec["ours_y_side"][c]
+            lines.append(f"| {c} | {_f(o[0], d)} / {_f(o[4], d)} | {_f(y[0], d)} / {_f(y[4], d)} |")
+        return lines + [""]
+    if paper is None:
+        lines += ["| class | ours 1 / ≤5 |", "|---|---|"]
+        for c in CLASSES:
+            o = rec["ours"][c]
+            lines.append(f"| {c} | {_f(o[0], d)} / {_f(o[4], d)} |")
+        return lines + [""]
+    lines += ["| class | ours 1 / ≤5 | paper 1 / ≤5 | \\|Δ\\| 1 / ≤5 |", "|---|---|---|---|"]
+    for c in CLASSES:
+        o, p = rec["ours"][c], paper[c]
+        dd = [abs(o[i] - p[i]) if p[i] is not None and not math.isnan(o[i]) else None
+              for i in (0, 4)]
+        lines.append(f"| {c} | {_f(o[0], d)} / {_f(o[4], d)} | {_f(p[0], d)} / {_f(p[4], d)} | "
+                     f"{_f(dd[0], d)} / {_f(dd[1], d)} |")
+    lines += ["", f"Spearman class-rank correlation with the paper: **{rec['spearman_le5']:.2f}** "
+              f"(≤5 column), {rec['spearman_s1']:.2f} (strength 1); mean \\|Δ\\| at ≤5 "
+              f"{rec['mean_abs_diff_le5']:.{d}f}.", ""]
+    return lines
+
+
+def report(work: Path, methods: list[str]) -> tuple[str, list[dict[str, Any]]]:
+    recs, missing = [], []
+    for name in methods:
+        rec = summarise(name, work)
+        (recs.append(rec) if rec else missing.append(name))
+    lines = [BEGIN, "", "*Generated by `bench/bench_paper_classes.py`; do not edit by hand.*", "",
+             "| method | track | paper counterpart | classes measured | Spearman ≤5 | "
+             "Spearman 1 | mean \\|Δ\\| ≤5 |", "|---|---|---|---|---|---|---|"]
+    for r in recs:
+        cp = (PAPER[r["name"]][0] + (" (detector differs)" if r["name"] == "si-spin-image" else
+                                     " (variant)" if r["name"].endswith("-raw") else "")
+              if r["paper"] else NO_COUNTERPART.get(r["name"], "none"))
+        d = 1 if r["key"] == "repeatability" else 2
+        lines.append(f"| `{r['name']}` | {r['track']} | {cp} | {r['classes_measured']} / 11 | "
+                     f"{_f(r.get('spearman_le5'), 2)} | {_f(r.get('spearman_s1'), 2)} | "
+                     f"{_f(r.get('mean_abs_diff_le5'), d)} |")
+    if missing:
+        lines += ["", "**Not run** in this revision (no stored result): "
+                  + ", ".join(f"`{m}`" for m in missing) + "."]
+    lines.append("")
+    for r in recs:
+        lines += method_table(r)
+    lines.append(END)
+    return "\n".join(lines), recs
+
+
+def write_docs(docs: Path, block: str) -> None:
+    text = docs.read_text()
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        _, tail = rest.split(END, 1)
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    docs.write_text(text)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--methods", default=",".join(FAST + SLOW),
+                    help="comma-separated, run in this order")
+    ap.add_argument("--fast-only", action="store_true", help="leave out the spectral methods")
+    ap.add_argument("--report-only", action="store_true", help="no runs: tables from the cache")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "baselines.md")
+    ap.add_argument("--no-docs", action="store_true", help="print the tables only")
+    ap.add_argument("--force", action="store_true", help="rerun cached methods")
+    args = ap.parse_args()
+    methods = [m for m in args.methods.split(",") if m]
+    if args.fast_only:
+        methods = [m for m in methods if m not in SLOW]
+    work = args.out / "work"
+    if not args.report_only:
+        from bench_baselines import run_one
+
+        bench = ensure_benchmark(args.out)
+        work.mkdir(parents=True, exist_ok=True)
+        for name in methods:
+            t = time.perf_counter()
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+            try:
+                run_one(name, bench, work, args.out / "cache", args.force)
+            except Exception as exc:  # noqa: BLE001 - one failed method must not stop the rest
+                print(f"{name}: FAILED: {exc}", file=sys.stderr, flush=True)
+                continue
+            print(f"{name}: done in {time.perf_counter() - t:.0f} s (wall)", file=sys.stderr,
+                  flush=True)
+    block, recs = report(work, FAST + SLOW)
+    (args.out / "paper_classes.json").parent.mkdir(parents=True, exist_ok=True)
+    (args.out / "paper_classes.json").write_text(json.dumps(recs, indent=1))
+    print(block)
+    if not args.no_docs:
+        write_docs(args.docs, block)
+        print(f"wrote {args.docs}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
