@@ -220,7 +220,109 @@ def method_table(rec: dict[str, Any]) -> list[str]:
     return lines
 
 
-def report(work: Path, methods: list[str]) -> tuple[str, list[dict[str, Any]]]:
+#: Share of the null's area called "finely meshed": the vertices with the shortest mean
+#: incident edge, taken until their lumped area reaches this fraction (michael0: the head).
+FINE_AREA = 0.10
+
+
+def _points(zf: Any, sid: str) -> Any:
+    import numpy as np
+
+    text = zf.read(f"{sid}.pts").decode()
+    return np.array([int(ln.split()[0]) for ln in text.splitlines() if ln.strip()], dtype=np.int64)
+
+
+def _boundary_mask(n: int, faces: Any) -> Any:
+    import numpy as np
+
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    u, c = np.unique(e, axis=0, return_counts=True)
+    m = np.zeros(n, dtype=bool)
+    m[u[c == 1].ravel()] = True
+    return m
+
+
+def diagnostics(bench: Path, work: Path, name: str) -> dict[str, Any] | None:
+    """Where a point detector's points lie, for the classes whose disagreements we explain.
+
+    * ``fine_share_null``: share of the null's points in the finely meshed 10 % of its area
+      (shortest mean incident edges), against 0.10 for area-uniform points;
+    * per view / noise strength, the share of Y's points there, and a Euclidean proxy of the
+      repeatability (a null point within rho of the point's ground truth) inside and outside;
+    * per view strength, the share of Y's points on vertices of the new boundary, and the
+      share of Y's vertices that are such vertices.
+    """
+    import zipfile
+
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from evaluation.io.benchmark import BenchmarkDir
+    from evaluation.transforms.noise import local_resolution
+
+    sub = work / f"{name}.zip"
+    if not sub.exists():
+        return None
+    b = BenchmarkDir(bench)
+    rho = b.manifest.rho
+    null_id = b.manifest.null_ids[0]
+    x = b.load_shape(null_id)
+    order = np.argsort(local_resolution(x), kind="stable")
+    area = x.vertex_areas[order].cumsum() / x.area
+    fine = np.zeros(x.n_vertices, dtype=bool)
+    fine[order[area <= FINE_AREA]] = True
+    xb = _boundary_mask(x.n_vertices, x.faces)
+    out: dict[str, Any] = {"fine_area": FINE_AREA}
+    with zipfile.ZipFile(sub) as zf:
+        fx = _points(zf, null_id)
+        tree = cKDTree(x.vertices[fx])
+        out["fine_share_null"] = float(fine[fx].mean())
+        for cls in ("view", "noise"):
+            rows = []
+            for k in range(1, 6):
+                sid = f"{null_id.split('.')[0]}.{cls}.{k}"
+                g = b.load_ground_truth(sid)
+                fy = _points(zf, sid)
+                fy = fy[g.y_to_x[fy] >= 0]
+                xi = g.y_to_x[fy]
+                rep = tree.query(x.vertices[xi])[0] <= rho
+                inside = fine[xi]
+                row = {"k": k, "fine_share": float(inside.mean()),
+                       "rep_fine": float(rep[inside].mean()) if inside.any() else float("nan"),
+                       "rep_rest": float(rep[~inside].mean()) if (~inside).any() else float("nan")}
+                if cls == "view":
+                    y = b.load_shape(sid)
+                    yb = _boundary_mask(y.n_vertices, y.faces) & ~xb[g.y_to_x]
+                    row["on_new_boundary"] = float(yb[fy].mean())
+                    row["new_boundary_vertices"] = float(yb.mean())
+                rows.append(row)
+            out[cls] = rows
+    return out
+
+
+def diagnostics_lines(diag: dict[str, dict[str, Any]]) -> list[str]:
+    lines = ["Where the points lie (measured by the script on the stored submissions; "
+             "'repeated' is a Euclidean proxy: a null point within rho of the ground-truth "
+             f"point). 'Fine' is the finely meshed {100 * FINE_AREA:.0f} % of the null's area "
+             "(the vertices with the shortest mean incident edge; on michael0 the head).", "",
+             "| method | null points in the fine part | view k: Y points in fine part, repeated "
+             "fine / rest, on the new boundary (new-boundary share of Y's vertices) | "
+             "noise k: Y points in fine part, repeated fine / rest |", "|---|---|---|---|"]
+    for name, d in diag.items():
+        view = "; ".join(f"{r['k']}: {r['fine_share']:.2f}, {r['rep_fine']:.2f} / "
+                         f"{r['rep_rest']:.2f}, {r['on_new_boundary']:.2f} "
+                         f"({r['new_boundary_vertices']:.3f})" for r in d["view"])
+        noise = "; ".join(f"{r['k']}: {r['fine_share']:.2f}, {r['rep_fine']:.2f} / "
+                          f"{r['rep_rest']:.2f}" for r in d["noise"])
+        lines.append(f"| `{name}` | {d['fine_share_null']:.2f} | {view} | {noise} |")
+    return lines + [""]
+
+
+DIAGNOSE = ["harris3d-ring1", "meshdog-mean", "meshdog-mean-raw", "meshdog-gauss"]
+
+
+def report(work: Path, methods: list[str], bench: Path | None = None
+           ) -> tuple[str, list[dict[str, Any]]]:
     recs, missing = [], []
     for name in methods:
         rec = summarise(name, work)
@@ -240,6 +342,13 @@ def report(work: Path, methods: list[str]) -> tuple[str, list[dict[str, Any]]]:
         lines += ["", "**Not run** in this revision (no stored result): "
                   + ", ".join(f"`{m}`" for m in missing) + "."]
     lines.append("")
+    if bench is not None and (bench / "benchmark.json").exists():
+        diag = {n: d for n in DIAGNOSE if (d := diagnostics(bench, work, n)) is not None}
+        if diag:
+            lines += diagnostics_lines(diag)
+            for r in recs:
+                if r["name"] in diag:
+                    r["diagnostics"] = diag[r["name"]]
     for r in recs:
         lines += method_table(r)
     lines.append(END)
@@ -287,7 +396,7 @@ def main() -> int:
                 continue
             print(f"{name}: done in {time.perf_counter() - t:.0f} s (wall)", file=sys.stderr,
                   flush=True)
-    block, recs = report(work, FAST + SLOW)
+    block, recs = report(work, FAST + SLOW, args.out / "michael")
     (args.out / "paper_classes.json").parent.mkdir(parents=True, exist_ok=True)
     (args.out / "paper_classes.json").write_text(json.dumps(recs, indent=1))
     print(block)
