@@ -59,13 +59,15 @@ TABLE_KEYS = {
     "region-detection": {"repeatability": 100.0, "repeatability_1to1": 100.0, "auc": 100.0},
     "point-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
     "region-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
-    "dense-description": {"mean_distance": 1.0},
+    "dense-description": {"mean_distance": 1.0, "mean_distance_null": 1.0,
+                          "mean_distance_y": 1.0},
 }
 #: The units resampled by the description tracks' bootstrap (protocol §7, step 2).
 DESCRIPTION_UNITS = {
     "point-description": "positive descriptor rows with their pairs (mu fixed per shape)",
     "region-description": "positive descriptor rows with their pairs (mu fixed per shape)",
-    "dense-description": "vertices with ground truth (mu fixed per shape)",
+    "dense-description": "vertices with ground truth, on the side the protocol's dense option "
+                         "names (mu fixed per shape)",
 }
 #: The headline table of each track (contract.md: ``table`` in the result JSON).
 HEADLINE_KEY = {"point-detection": "repeatability", "region-detection": "repeatability",

@@ -124,6 +124,10 @@ def test_dense_description_oracle_and_raw_coordinates(bench: Path, tmp_path: Pat
     res = score(bench, sub, tmp_path / "o.json")
     assert [r["mean_distance"] for r in res["per_shape"]] == [0.0, 0.0, 0.0]
     assert res["table"]["average"]["<=2"] == 0.0
+    # both sides are recorded and tabulated; the headline is the protocol's dense side
+    assert all(r["dense_side"] == "null" for r in res["per_shape"])
+    assert [r["mean_distance_y"] for r in res["per_shape"]] == [0.0, 0.0, 0.0]
+    assert {"mean_distance_null", "mean_distance_y"} <= set(res["tables"])
     assert "MU_SAMPLED" not in res["per_shape"][0]["flags"]
     assert "Average over classes" in capsys.readouterr().out
     sub = write_bundle(tmp_path / "r.zip", "dense-description", "xyz", descriptors=raw)
