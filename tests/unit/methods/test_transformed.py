@@ -28,10 +28,22 @@ def null() -> NullContext:
 
 @pytest.fixture(scope="module")
 def transformed(null: NullContext) -> dict[str, tuple[Shape, np.ndarray]]:
-    """class -> (Y, y_to_x) for rasterize 5, sampling 1, holes 3 and a two-camera view."""
+    """class -> (Y, y_to_x) for rasterize 5, sampling 1, holes 3 and a two-camera view.
+
+    The holes are the version-1 size (r_H = 0.07 L): three of the benchmark's 0.10 L holes
+    cover so much of this 2,562-vertex sphere that fewer than 8 null points stay 8 rings
+    from the cut, too few for the locality check below.
+    """
+    from evaluation.transforms import holes
+
     out = {}
     for cls, strength in (("rasterize", 5), ("sampling", 1), ("holes", 3)):
-        r = transforms.get(cls)(null, strength, np.random.default_rng(11))
+        saved = holes.RADIUS_OVER_L
+        holes.RADIUS_OVER_L = 0.07 if cls == "holes" else saved
+        try:
+            r = transforms.get(cls)(null, strength, np.random.default_rng(11))
+        finally:
+            holes.RADIUS_OVER_L = saved
         out[cls] = (r.shape, r.y_to_x)
     # view at strength 3 (two opposite cameras) through the transform's own steps
     setup = view.camera_setup(null, 2, 180.0, np.random.default_rng(11))
@@ -102,13 +114,18 @@ def test_region_detectors_find_several_regions_after_holes_and_view(
 
 
 @pytest.mark.parametrize("name", ["harris3d-ring1", "harris3d-ring2", "harris3d-adaptive",
-                                  "meshdog-mean", "meshdog-gauss", "fps-400", "random-400"])
+                                  "meshdog-mean", "meshdog-gauss", "meshdog-mean-raw",
+                                  "fps-400", "random-400"])
 def test_local_detectors_keep_their_points_away_from_holes(
         name: str, null: NullContext, transformed: dict[str, tuple[Shape, np.ndarray]]) -> None:
     """On holes (a subset of the null's vertices) the points of X that are kept in Y, 8+ rings
     away from Y's boundary, are mostly detected again by the local detectors (measured:
-    Harris 0.86-1.0, Mesh-DoG 0.83-0.87).  FPS (global: its greedy order changes everywhere
-    once the surface changes) and random points are the contrast (0.16, 0.22)."""
+    Harris 0.86-1.0, raw-DoG Mesh-DoG 0.83-0.87).  The scale-normalised Mesh-DoG is less
+    local (measured 0.56 / 0.64, mean / Gaussian): its 400 points are 16 % of this small
+    mesh's vertices, spread over many levels, and the per-level quotas are global, so a hole
+    that changes the extremum counts of some levels moves the selection everywhere.  FPS
+    (global: its greedy order changes everywhere once the surface changes) and random points
+    are the contrast (0.16, 0.22)."""
     y, y_to_x = transformed["holes"]
     fx, _ = run(name, null.shape)
     fy, _ = run(name, y)
@@ -123,5 +140,7 @@ def test_local_detectors_keep_their_points_away_from_holes(
     assert len(interior) >= 8
     if name in ("fps-400", "random-400"):
         assert again < 0.4, again
+    elif name in ("meshdog-mean", "meshdog-gauss"):
+        assert again >= 0.5, again
     else:
         assert again >= 0.75, again
