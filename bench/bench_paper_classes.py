@@ -40,7 +40,7 @@ BEGIN, END = "<!-- paper-classes:begin -->", "<!-- paper-classes:end -->"
 
 #: Run order: point detectors first (cheap), then point descriptors, then spectral methods.
 FAST = ["harris3d-ring1", "meshdog-mean", "meshdog-gauss", "harris3d-ring2", "harris3d-adaptive",
-        "meshdog-mean-raw", "mesh-hog", "si-spin-image", "spin-image", "mesh-hog-gauss",
+        "meshdog-mean-raw", "meshdog-gauss-raw", "mesh-hog", "si-spin-image", "spin-image", "mesh-hog-gauss",
         "random-400", "fps-400"]
 SLOW = ["hks", "shape-mser-vw-hks", "shape-mser-ew-hks", "si-hks", "region-si-hks"]
 
@@ -54,6 +54,8 @@ PAPER: dict[str, tuple[str, str, str]] = {
     "meshdog-gauss": ("tab:Zaharescu_corr-det2-feat2-pt400", "Repeatability", ""),
     "meshdog-mean-raw": ("tab:Zaharescu_corr-det1-feat1-pt400", "Repeatability",
                          "variant (raw DoG) against the same paper row"),
+    "meshdog-gauss-raw": ("tab:Zaharescu_corr-det2-feat2-pt400", "Repeatability",
+                          "variant (raw DoG) against the same paper row"),
     "shape-mser-vw-hks": ("tab:shapemser_rep_vw", "Repeatability", ""),
     "shape-mser-ew-hks": ("tab:shapemser_rep_ew1_hks", "Repeatability", ""),
     "mesh-hog": ("tab:Zaharescu_corr-det1-feat1-pt400.desc", "Quality", ""),
@@ -318,7 +320,8 @@ def diagnostics_lines(diag: dict[str, dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
-DIAGNOSE = ["harris3d-ring1", "meshdog-mean", "meshdog-mean-raw", "meshdog-gauss"]
+DIAGNOSE = ["harris3d-ring1", "meshdog-mean", "meshdog-mean-raw", "meshdog-gauss",
+            "meshdog-gauss-raw"]
 
 
 def report(work: Path, methods: list[str], bench: Path | None = None
