@@ -69,13 +69,15 @@ TABLE_KEYS = {
                          "repeatability_unmasked": 100.0, "auc_unmasked": 100.0},
     "point-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
     "region-description": {"mean_distance": 1.0, "roc_auc": 1.0, "eer": 1.0, "fpr95": 1.0},
-    "dense-description": {"mean_distance": 1.0},
+    "dense-description": {"mean_distance": 1.0, "mean_distance_null": 1.0,
+                          "mean_distance_y": 1.0},
 }
 #: The units resampled by the description tracks' bootstrap (protocol §7, step 2).
 DESCRIPTION_UNITS = {
     "point-description": "positive descriptor rows with their pairs (mu fixed per shape)",
     "region-description": "positive descriptor rows with their pairs (mu fixed per shape)",
-    "dense-description": "vertices with ground truth (mu fixed per shape)",
+    "dense-description": "vertices with ground truth, on the side the protocol's dense option "
+                         "names (mu fixed per shape)",
 }
 #: The headline table of each track (contract.md: ``table`` in the result JSON).
 HEADLINE_KEY = {"point-detection": "repeatability", "region-detection": "repeatability",
@@ -485,7 +487,8 @@ def _score_dense(benchmark: BenchmarkDir, bundle: Bundle, progress: Progress | N
         def record(entry: ShapeEntry, g: np.ndarray = g) -> dict[str, Any]:
             corr = benchmark.load_ground_truth(entry.id)
             rec = dense_distance(bundle.descriptors[entry.id], g, corr,
-                                 benchmark=man.name, shape_id=entry.id)
+                                 benchmark=man.name, shape_id=entry.id,
+                                 side=parse_protocol_id(PROTOCOL)["dense"])
             return {**_shape_info(entry), **rec}
 
         per_shape += _map_entries(record, man.transformed_of(null_id), n_jobs, progress,

@@ -25,6 +25,9 @@ DEFAULT_OPTIONS: dict[str, str] = {
     "cov": "C",
     # featbench-2: region overlap headline masked to C; the unmasked overlap is reported too
     "ovl": "masked",
+    # featbench-2: dense description headline: "null" averages over the null vertices with a
+    # correspondence (SHREC'11 normalises over the null's features), "Y" over Y's
+    "dense": "null",
 }
 
 
