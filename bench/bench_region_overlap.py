@@ -88,14 +88,16 @@ def main() -> int:
         t = time.perf_counter()
         res = evaluate(bench, read_bundle(path, bench.manifest))
         masked, unmasked = table(res, "repeatability"), table(res, "repeatability_unmasked")
-        print(f"\n{name} (scored in {time.perf_counter() - t:.1f} s): repeatability <=5, %")
-        print("| class | masked (headline) | unmasked (paper) | difference |")
-        print("|---|---:|---:|---:|")
+        am, au = table(res, "auc"), table(res, "auc_unmasked")
+        print(f"\n{name} (scored in {time.perf_counter() - t:.1f} s): column <=5, %")
+        print("| class | repeatability masked (headline) | unmasked (paper) | difference "
+              "| mean best overlap masked | unmasked |")
+        print("|---|---:|---:|---:|---:|---:|")
         for cls in masked:
             m, u = masked[cls], unmasked[cls]
             if m is None or u is None:
                 continue
-            print(f"| {cls} | {m:.2f} | {u:.2f} | {m - u:+.2f} |")
+            print(f"| {cls} | {m:.2f} | {u:.2f} | {m - u:+.2f} | {am[cls]:.2f} | {au[cls]:.2f} |")
     return 0
 
 
