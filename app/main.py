@@ -58,12 +58,41 @@ class UploadLimit:
         await self.app(scope, receive, send)
 
 
+def _api_docs(app: FastAPI) -> None:
+    """``/api/v1/docs``: Swagger UI 5 (it reads OpenAPI 3.1) from the ``fastapi-offline``
+    package's static files (MIT), no CDN.
+
+    The page, its assets (``/api/v1/docs/assets/...``) and its start script
+    (``/static/swagger-init.js``) are all served here, so it renders offline and its CSP
+    allows nothing but this origin (no inline script).
+    """
+    from fastapi.responses import HTMLResponse
+    from fastapi.staticfiles import StaticFiles
+    from importlib.resources import files
+
+    assets = files("fastapi_offline") / "static"
+    app.mount(f"{API}/docs/assets", StaticFiles(directory=str(assets)), name="swagger-assets")
+
+    async def api_docs(_request: Request) -> HTMLResponse:
+        return HTMLResponse(
+            "<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<title>featbench API</title>"
+            f"<link rel=\"stylesheet\" href=\"{API}/docs/assets/swagger-ui.css\">"
+            "<link rel=\"icon\" href=\"/static/favicon.svg\"></head><body>"
+            "<div id=\"swagger-ui\" data-openapi-url=\"" + f"{API}/openapi.json" + "\"></div>"
+            f"<script src=\"{API}/docs/assets/swagger-ui-bundle.js\"></script>"
+            "<script src=\"/static/swagger-init.js\"></script></body></html>\n")
+
+    app.add_route(f"{API}/docs", api_docs, include_in_schema=False)  # as FastAPI's own docs
+
+
 def create_app(settings: Settings | None = None,
                sender: dispatch.Sender | None = None) -> FastAPI:
     settings = settings or get_settings()
     settings.ensure_home()
     app = FastAPI(title="featbench", version="1", openapi_url=f"{API}/openapi.json",
-                  docs_url=f"{API}/docs", redoc_url=None)
+                  docs_url=None, redoc_url=None)
+    _api_docs(app)
     engine = make_engine(settings)
     app.state.settings = settings
     app.state.engine = engine

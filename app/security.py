@@ -5,8 +5,9 @@ Every response gets ``X-Content-Type-Options: nosniff``, a ``Referrer-Policy``,
 HTML gets the strict page policy (``default-src 'self'``: no inline scripts or styles, no
 third-party origins), SVG ``default-src 'none'`` with inline styles (matplotlib's plots),
 everything else ``default-src 'none'``.  The interactive API docs
-(``/api/v1/docs``, FastAPI's Swagger UI) load their script and style from jsDelivr and start
-with one inline script, so that one page gets a policy allowing exactly those.  HSTS is sent
+(``/api/v1/docs``, Swagger UI) load their script, style and start script from this origin
+(the ``fastapi-offline`` package's assets, no CDN); that page gets a policy that also allows the
+style attributes Swagger UI sets.  HSTS is sent
 when the request arrived over HTTPS (directly or per ``X-Forwarded-Proto`` from the proxy;
 browsers ignore HSTS on plain HTTP anyway).  A header the application set itself (say, a
 page with its own CSP) is kept.
@@ -31,11 +32,11 @@ CSP_HTML = ("default-src 'self'; base-uri 'self'; form-action 'self'; object-src
 CSP_OTHER = "default-src 'none'; frame-ancestors 'none'"
 #: SVG plots opened on their own: their inline <style> renders, no script ever runs.
 CSP_SVG = "default-src 'none'; style-src 'unsafe-inline'; frame-ancestors 'none'"
-#: FastAPI's Swagger UI page (``get_swagger_ui_html``): jsDelivr assets, one inline script.
-CSP_DOCS = ("default-src 'self'; script-src 'self' https://cdn.jsdelivr.net 'unsafe-inline'; "
-            "style-src 'self' https://cdn.jsdelivr.net; img-src 'self' data: "
-            "https://fastapi.tiangolo.com; object-src 'none'; frame-ancestors 'none'")
-DOCS_PATHS = ("/api/v1/docs", "/docs/oauth2-redirect")
+#: The Swagger UI page (``app.main._api_docs``): assets and start script from this origin;
+#: Swagger UI sets style attributes, and its logos are data: URIs.
+CSP_DOCS = ("default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+            "img-src 'self' data:; object-src 'none'; frame-ancestors 'none'")
+DOCS_PATHS = ("/api/v1/docs",)
 HSTS = "max-age=31536000; includeSubDomains"
 
 COMMON = {

@@ -122,8 +122,6 @@ API: dict[tuple[str, str], tuple[Call, dict[str, int]]] = {
     ("GET", "/api/v1/openapi.json"): (_static("/api/v1/openapi.json"),
                                       dict.fromkeys(ROLES, 200)),
     ("GET", "/api/v1/docs"): (_static("/api/v1/docs"), dict.fromkeys(ROLES, 200)),
-    ("GET", "/docs/oauth2-redirect"): (_static("/docs/oauth2-redirect"),
-                                       dict.fromkeys(ROLES, 200)),
     ("POST", "/api/v1/users"): (_new_user, dict.fromkeys(ROLES, 201)),
     ("POST", "/api/v1/tokens"): (_static("/api/v1/tokens", json={
         "email": "participant@x.org", "password": PASSWORD}), dict.fromkeys(ROLES, 201)),
@@ -287,7 +285,13 @@ def test_security_headers_on_errors_static_and_https(api_env: ApiEnv) -> None:
         assert r.status_code == 200
         check_headers(r, "static")
     docs = c.get("/api/v1/docs")
-    assert "cdn.jsdelivr.net" in docs.headers["content-security-policy"]
+    csp = docs.headers["content-security-policy"]
+    assert "http" not in csp and "script-src 'self';" in csp  # no third-party origin
+    for src in ("/api/v1/docs/assets/swagger-ui-bundle.js", "/api/v1/docs/assets/swagger-ui.css",
+                "/static/swagger-init.js"):
+        assert src in docs.text
+        asset = c.get(src)
+        assert asset.status_code == 200 and len(asset.content) > 100, src
     with TestClient(c.app, base_url="https://testserver") as https:
         r = https.get("/api/v1/health")
         assert r.headers["strict-transport-security"].startswith("max-age=31536000")

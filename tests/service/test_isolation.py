@@ -87,7 +87,7 @@ def test_route_snapshot(client: TestClient) -> None:
     # nothing outside the API but its documentation
     others = {getattr(r, "path", None) for r in client.app.routes  # type: ignore[attr-defined]
               if type(r).__name__ == "Route"}
-    assert others == {"/api/v1/openapi.json", "/api/v1/docs", "/docs/oauth2-redirect"}
+    assert others == {"/api/v1/openapi.json", "/api/v1/docs"}
 
 
 def test_no_route_serves_ground_truth(client: TestClient, tiny_bench: Path,
