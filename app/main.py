@@ -66,9 +66,10 @@ def _api_docs(app: FastAPI) -> None:
     (``/static/swagger-init.js``) are all served here, so it renders offline and its CSP
     allows nothing but this origin (no inline script).
     """
+    from importlib.resources import files
+
     from fastapi.responses import HTMLResponse
     from fastapi.staticfiles import StaticFiles
-    from importlib.resources import files
 
     assets = files("fastapi_offline") / "static"
     app.mount(f"{API}/docs/assets", StaticFiles(directory=str(assets)), name="swagger-assets")
