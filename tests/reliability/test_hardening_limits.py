@@ -335,10 +335,12 @@ def guarded(tmp_path: Path) -> Iterator[Server]:
 def test_forwarded_for_from_the_loopback_is_not_trusted(guarded: Server) -> None:
     """Every request claims another address in ``X-Forwarded-For``: they share the
     loopback's anonymous budget (uvicorn trusted the header from 127.0.0.1)."""
+    # 20 requests against a budget of 5 per fixed one-minute window: even when they straddle
+    # a window boundary (a + b = 20), at least (a - 5) + (b - 5) = 10 are refused
     codes = [httpx.get(f"{guarded.base}/benchmarks", timeout=10,
                        headers={"X-Forwarded-For": f"198.51.100.{i}"}).status_code
-             for i in range(10)]
-    assert codes.count(429) >= 5, codes
+             for i in range(20)]
+    assert codes.count(429) >= 10, codes
 
 
 def test_half_sent_requests_are_closed_and_connections_capped(guarded: Server) -> None:
