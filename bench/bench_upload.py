@@ -71,7 +71,8 @@ class Sampler(threading.Thread):
         self.join()
 
 
-def seed(home: Path, bench_dir: Path) -> tuple[str, str]:
+def seed(home: Path, bench_dir: Path, who: str = "upload") -> tuple[str, str]:
+    """Register ``bench_dir`` in a fresh home and issue a participant token for ``who``."""
     from app.commands.service import register_dir
     from app.config import Settings
     from app.db import make_engine, make_session_factory
@@ -86,8 +87,8 @@ def seed(home: Path, bench_dir: Path) -> tuple[str, str]:
     engine = make_engine(settings)
     try:
         with make_session_factory(engine)() as session:
-            user = users.create_user(session, "upload@example.org", "bench password 1",
-                                     "upload", Role.participant)
+            user = users.create_user(session, f"{who}@example.org", "bench password 1",
+                                     who, Role.participant)
             token = users.issue_token(session, user)
             session.commit()
     finally:

@@ -39,6 +39,7 @@ OUT = ROOT / "bench" / "out"
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_api import free_port, stop, wait_up, write_grid_benchmark  # noqa: E402
+from bench_upload import seed as upload_seed  # noqa: E402
 
 MiB = 2**20
 CASES = ("line16", "valid16", "zeros55", "zeros55-stored")
@@ -142,27 +143,7 @@ def rss_mb(pid: int) -> float:
 
 
 def seed(home: Path, bench_dir: Path) -> tuple[str, str]:
-    from app.commands.service import register_dir
-    from app.config import Settings
-    from app.db import make_engine, make_session_factory
-    from app.migrate import upgrade
-    from app.models import Role
-    from app.services import users
-
-    settings = Settings(home=home, build_default_benchmark=False, embedded_worker=False)
-    settings.ensure_home()
-    upgrade(settings.database_url)
-    row = register_dir(settings, bench_dir)
-    engine = make_engine(settings)
-    try:
-        with make_session_factory(engine)() as session:
-            user = users.create_user(session, "validator@example.org", "bench password 1",
-                                     "validator", Role.participant)
-            token = users.issue_token(session, user)
-            session.commit()
-    finally:
-        engine.dispose()
-    return row.name, token
+    return upload_seed(home, bench_dir, who="validator")
 
 
 def serve_attack(bench_dir: Path, work: Path, n_uploads: int, n_slow: int,
