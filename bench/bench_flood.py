@@ -47,6 +47,7 @@ def main() -> int:
     from evaluation.io.benchmark import BenchmarkDir
     from evaluation.io.formats import read_bundle, write_bundle
     from evaluation.io.meshes import load_mesh
+    from evaluation.methods.random_points import random_points
 
     bench = BenchmarkDir(ensure_benchmark(args.classes))
     man = bench.manifest
@@ -54,9 +55,7 @@ def main() -> int:
     sparse, flood = {}, {}
     for s in man.shapes:
         shape = load_mesh(bench.shape_path(s.id))
-        w = shape.vertex_areas / shape.vertex_areas.sum()  # area-uniform random points
-        sparse[s.id] = rng.choice(s.n_vertices, min(args.features, s.n_vertices), replace=False,
-                                  p=w)
+        sparse[s.id] = random_points(shape, args.features, rng)  # the random-N sampler
         flood[s.id] = np.arange(s.n_vertices)
     subs = {
         f"random-{args.features}": write_bundle(OUT / f"flood-sparse-{args.features}.zip",
